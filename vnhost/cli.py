@@ -1,0 +1,285 @@
+"""The ``vnhost`` command line: a thin layer over the library. Results on stdout, diagnostics on stderr.
+
+Exit codes, for every command (``EXIT_CODES``; the first matching class wins):
+
+====  ==========================================================================================
+0     success
+2     usage error
+65    data or result rejected (verification failed, a fit refused, a degraded calibration found)
+66    not enough data to judge (no motion)
+69    no device, or no answer
+74    I/O error, or the device lost mid-run
+75    port busy
+76    protocol error (including a ``$VNERR`` that retries did not clear)
+78    bad configuration (an unknown URL option, say)
+130   interrupted by SIGINT;  143  interrupted by SIGTERM
+====  ==========================================================================================
+
+Heavy modules (numpy, the simulator) are imported inside the commands that need them, so that
+``vnhost --help`` stays fast.
+"""
+
+import json
+import logging
+import signal
+import sys
+
+import click
+
+from . import __version__
+from .errors import (ConfigError, Interrupted, NoDeviceError, NoResponseError, NotEnoughDataError,
+                     PortBusyError, PortError, ProtocolError, RejectedError, VnhostError)
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_CODES = (
+    (ConfigError, 78),
+    (PortBusyError, 75),
+    (PortError, 74),
+    (NoDeviceError, 69),
+    (ProtocolError, 76),
+    (RejectedError, 65),
+    (NotEnoughDataError, 66),
+    (VnhostError, 1),
+)
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+log = logging.getLogger("vnhost")
+
+
+def exit_code(exc):
+    """The exit code for an expected failure."""
+    if isinstance(exc, Interrupted):
+        return EXIT_SIGNAL.get(exc.signum, 130)
+    for cls, code in EXIT_CODES:
+        if isinstance(exc, cls):
+            return code
+    return 1
+
+
+def _setup_logging(verbose, quiet):
+    level = logging.WARNING - 10 * verbose + 10 * quiet
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("vnhost: %(message)s"))
+    root = logging.getLogger("vnhost")
+    root.handlers[:] = [handler]
+    root.setLevel(max(logging.DEBUG, min(logging.CRITICAL, level)))
+    root.propagate = False
+
+
+def _raise_interrupted(signum, _frame):
+    raise Interrupted(signum, "interrupted by {}".format(signal.Signals(signum).name))
+
+
+def _emit(data, as_json):
+    if as_json:
+        click.echo(json.dumps(data, indent=2))
+    else:
+        for key, value in data.items():
+            click.echo("{}: {}".format(key, value))
+
+
+def _check_baud(_ctx, _param, value):
+    from .protocol import BAUD_RATES
+    if value is not None and value not in BAUD_RATES:
+        raise click.BadParameter("not a VN-100 rate ({})".format(", ".join(map(str, BAUD_RATES))))
+    return value
+
+
+def port_options(func):
+    func = click.option("--baud", type=int, envvar="VNHOST_BAUD", callback=_check_baud,
+                        help="Baud rate to try first (env VNHOST_BAUD); others are tried after it.")(func)
+    func = click.option("--port", "-p", required=True, envvar="VNHOST_PORT", metavar="PORT",
+                        help="Serial device or pyserial URL, e.g. /dev/ttyUSB0 or vnsim:// "
+                             "(env VNHOST_PORT).")(func)
+    return func
+
+
+def _open(port, baud):
+    from .device import Device
+    return Device.open(port, baud=baud)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="vnhost")
+@click.option("-v", "--verbose", count=True, help="More diagnostics on stderr (repeat for debug).")
+@click.option("-q", "--quiet", count=True, help="Fewer diagnostics on stderr.")
+def cli(verbose, quiet):
+    """Hard- and soft-iron calibration of a VectorNav VN-100 magnetometer (AN012)."""
+    _setup_logging(verbose, quiet)
+
+
+@cli.command()
+@port_options
+@click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
+def info(port, baud, as_json):
+    """Identify the device and show its magnetometer calibration registers (23, 44, 47)."""
+    from .report import device_summary
+    with _open(port, baud) as device:
+        summary = device_summary(device)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        from .report import format_summary
+        click.echo(format_summary(summary, device.generation))
+
+
+@cli.group()
+def register():
+    """Read or write one register."""
+
+
+@register.command("read")
+@port_options
+@click.argument("reg", metavar="ID")
+@click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
+def register_read(port, baud, reg, as_json):
+    """Read register ID (a number such as 23, or a name such as MagCompensation)."""
+    from .registers import register_class
+    cls = register_class(reg)
+    with _open(port, baud) as device:
+        value = device.read_register(cls)
+    _print_register(value, as_json)
+
+
+@register.command("write", context_settings={"ignore_unknown_options": True})
+@port_options
+@click.option("--no-verify", is_flag=True, help="Trust the device's echo; skip the read-back.")
+@click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
+@click.argument("reg", metavar="ID")
+@click.argument("values", nargs=-1, required=True)
+def register_write(port, baud, no_verify, as_json, reg, values):
+    """Write VALUES (all fields, in the manual's order) to register ID, then read it back.
+
+    Negative numbers are values, not options: register write 23 1 0 0 0 1 0 0 0 1 -0.01 0 0
+    """
+    from .errors import ParseError
+    from .registers import register_class
+    cls = register_class(reg)
+    if not cls.writable:
+        raise click.BadParameter("register {} ({}) is read-only".format(cls.id, cls.title),
+                                 param_hint="ID")
+    try:
+        value = cls.decode(list(values))
+    except ParseError as exc:
+        raise click.BadParameter(str(exc), param_hint="VALUES") from None
+    with _open(port, baud) as device:
+        result = device.write_register(value, verify=not no_verify)
+    _print_register(result, as_json)
+
+
+def _print_register(value, as_json):
+    cls = type(value)
+    if as_json:
+        click.echo(json.dumps({"id": cls.id, "name": cls.title, "values": value.to_dict()}, indent=2))
+        return
+    click.echo("register {} ({})".format(cls.id, cls.title))
+    for key, item in value.to_dict().items():
+        click.echo("  {}: {}".format(key, item))
+
+
+@cli.command()
+@port_options
+@click.option("--seconds", type=click.FloatRange(min=0.0), default=None,
+              help="Stop after this many seconds (default: until interrupted).")
+@click.option("--json", "as_json", is_flag=True, help="One JSON object per line.")
+def stream(port, baud, seconds, as_json):
+    """Print the device's asynchronous output, parsed."""
+    from .registers import AsyncDataOutputFrequency, AsyncDataOutputType
+    with _open(port, baud) as device:
+        ador = device.read_register(AsyncDataOutputType).ador
+        rate = device.read_register(AsyncDataOutputFrequency).rate
+        if ador == 0 or rate == 0:
+            raise NotEnoughDataError("asynchronous output is off (register 6 = {}, register 7 = {})"
+                                     .format(ador, rate))
+        clock = device.clock
+        start = clock.now()
+        first_wait = max(2.0, 3.0 / rate)
+        count = 0
+        while seconds is None or clock.now() - start < seconds:
+            remaining = first_wait if seconds is None else max(0.0, seconds - (clock.now() - start))
+            message = device.read_async(timeout=min(first_wait, remaining) if count else first_wait)
+            if message is None:
+                if count == 0 or seconds is None:
+                    raise NoResponseError("no asynchronous output for {:.1f} s (register 6 = {}, "
+                                          "register 7 = {} Hz)".format(first_wait, ador, rate))
+                continue
+            count += 1
+            _print_async(message, start, as_json)
+        if device.async_dropped:
+            log.warning("%d asynchronous lines were dropped (reader too slow)", device.async_dropped)
+
+
+def _print_async(message, start, as_json):
+    t = None if message.time is None else round(message.time - start, 4)
+    if as_json:
+        click.echo(json.dumps({"t": t, "type": message.kind, **{
+            k: list(v) if isinstance(v, tuple) else v for k, v in message.values.items()}}))
+        return
+    parts = []
+    for key, value in message.values.items():
+        if isinstance(value, tuple):
+            value = " ".join("%+.4f" % v if isinstance(v, float) else str(v) for v in value)
+        parts.append("{}={}".format(key, value))
+    click.echo("{:9.3f} VN{} {}".format(t or 0.0, message.kind, " ".join(parts)))
+
+
+def _sim_options(func):
+    from .sim.options import OPTIONS
+    for option in reversed(OPTIONS):
+        choices = getattr(option.parse, "choices", None)
+        func = click.option("--" + option.name.replace("_", "-"), option.name, default=None,
+                            metavar="|".join(choices) if choices else "VALUE",
+                            help="{} (default: {}).".format(option.help, option.default))(func)
+    return func
+
+
+@cli.command()
+@_sim_options
+def sim(**options):
+    """Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line."""
+    from .sim.clock import make_clock
+    from .sim.device import SimulatedVN100
+    from .sim.options import from_mapping
+    from .sim.pty import PtyServer
+    chosen = from_mapping({k: v for k, v in options.items() if v is not None})
+    if chosen["speed"] == "max":
+        raise ConfigError("speed=max (virtual time) works in-process only (vnsim://?speed=max); "
+                          "a pseudo-terminal runs in real time, at any positive speed")
+    clock = make_clock(chosen["speed"])
+    engine = SimulatedVN100(chosen)
+    server = PtyServer(engine, clock)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    try:
+        click.echo(server.path)
+        sys.stdout.flush()
+        log.info("simulated VN-100 (%s) on %s", chosen["profile"], server.path)
+        server.serve(lambda: bool(stop))
+    finally:
+        server.close()
+
+
+def main(argv=None):
+    """Entry point of the console script: runs the CLI and maps failures to exit codes."""
+    signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        result = cli.main(args=argv, prog_name="vnhost", standalone_mode=False)
+    except click.exceptions.Exit as exc:  # click 7 raises it from --version/--help
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("vnhost: interrupted", err=True)
+        return EXIT_SIGNAL[signal.SIGINT]
+    except click.ClickException as exc:
+        exc.show()
+        return EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code
+    except KeyboardInterrupt:
+        click.echo("vnhost: interrupted", err=True)
+        return EXIT_SIGNAL[signal.SIGINT]
+    except VnhostError as exc:
+        click.echo("vnhost: error: {}".format(exc), err=True)
+        return exit_code(exc)
+    except BrokenPipeError:
+        return EXIT_OK
+    return result if isinstance(result, int) else EXIT_OK

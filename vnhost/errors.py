@@ -1,0 +1,93 @@
+"""The exception family of vnhost, rooted in one base class.
+
+Library code raises these and nothing else for expected failures; the CLI alone maps them to exit
+codes (see ``vnhost.cli.EXIT_CODES``). Each class names a kind of failure a caller may want to
+handle differently, not a place in the code.
+"""
+
+
+class VnhostError(Exception):
+    """Base of every expected vnhost failure."""
+
+
+class ConfigError(VnhostError):
+    """Bad configuration: an unknown URL option, an impossible setting."""
+
+
+class PortError(VnhostError):
+    """The serial port failed: an I/O error, or the device went away mid-run."""
+
+
+class PortBusyError(PortError):
+    """Another process holds the port."""
+
+
+class NoDeviceError(VnhostError):
+    """No device at that port, or nothing answers there."""
+
+
+class NoResponseError(NoDeviceError):
+    """A request went unanswered within its deadline, retries included."""
+
+
+class ProtocolError(VnhostError):
+    """Bytes that do not follow the VN-100 ASCII protocol, or an unexpected reply."""
+
+
+class FramingError(ProtocolError):
+    """A line that is not a well-formed ``$VN...*XX`` packet."""
+
+
+class ChecksumError(FramingError):
+    """A packet whose 8-bit checksum or CRC16 does not match its contents."""
+
+
+class ParseError(ProtocolError):
+    """A well-framed packet whose fields cannot be read (wrong count, not a number)."""
+
+
+class DeviceError(ProtocolError):
+    """The device answered ``$VNERR`` and retries did not clear it."""
+
+    MEANINGS = {
+        1: "hard fault",
+        2: "serial input buffer overflow",
+        3: "invalid checksum",
+        4: "invalid command",
+        5: "not enough parameters",
+        6: "too many parameters",
+        7: "invalid parameter",
+        8: "invalid register",
+        9: "unauthorized access",
+        10: "watchdog reset",
+        11: "output buffer overflow",
+        12: "insufficient baud rate",
+        255: "error buffer overflow",
+    }
+
+    def __init__(self, code, request=""):
+        self.code = code
+        self.request = request
+        meaning = self.MEANINGS.get(code, "unknown error")
+        where = " in reply to {}".format(request) if request else ""
+        super().__init__("device error {} ({}){}".format(code, meaning, where))
+
+
+class WriteVerifyError(ProtocolError):
+    """A register written did not read back as written."""
+
+
+class RejectedError(VnhostError):
+    """Data or a result rejected: a fit refused, a verification failed."""
+
+
+class NotEnoughDataError(VnhostError):
+    """Not enough data to judge (for example, the device did not move)."""
+
+
+class Interrupted(VnhostError):
+    """Stopped by a signal; ``signum`` says which."""
+
+    def __init__(self, signum, message="interrupted"):
+        self.signum = signum
+        super().__init__(message)

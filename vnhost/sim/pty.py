@@ -1,0 +1,87 @@
+"""Serve a simulated VN-100 on a real pseudo-terminal, for any serial client (``vnhost sim``).
+
+The slave side is made raw at once and held open by the server for its whole life, so clients may
+open and close it again and again without the master seeing a hang-up. Output that no client reads
+is dropped once the slave's input queue holds more than ``BACKLOG`` bytes, as a UART would lose it.
+"""
+
+import fcntl
+import os
+import select
+import struct
+import termios
+import tty
+
+BACKLOG = 4096
+_TIOCINQ = getattr(termios, "TIOCINQ", getattr(termios, "FIONREAD", 0x541B))
+
+
+class PtyServer:
+    """The device ``engine`` (``SimulatedVN100``) on a new pseudo-terminal, timed by ``clock``."""
+
+    def __init__(self, engine, clock):
+        self.engine = engine
+        self.clock = clock
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        attrs = termios.tcgetattr(self.slave)
+        attrs[3] &= ~termios.ECHO
+        termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
+        os.set_blocking(self.master, False)
+        os.set_blocking(self.slave, False)
+        self.path = os.ttyname(self.slave)
+        self.dropped_bytes = 0
+
+    def serve(self, should_stop):
+        """Run until ``should_stop()`` is true; it is checked at least every 0.2 s of wall time."""
+        while not should_stop():
+            now = self.clock.now()
+            self._send(self.engine.output(now))
+            wait = (self.engine.next_event() - self.clock.now()) / self.clock.speed
+            wait = min(max(wait, 0.0), 0.2)
+            try:
+                readable, _, _ = select.select([self.master], [], [], wait)
+            except InterruptedError:
+                continue
+            if readable:
+                data = self._read()
+                if data:
+                    self.engine.receive(data, self.clock.now())
+
+    def _read(self):
+        try:
+            return os.read(self.master, 4096)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:  # EIO: no slave open (cannot happen while we hold ours); try again later
+            return b""
+
+    def _send(self, data):
+        if not data:
+            return
+        self._trim_backlog()
+        try:
+            written = os.write(self.master, data)
+        except (BlockingIOError, InterruptedError):
+            written = 0
+        except OSError:
+            written = 0
+        self.dropped_bytes += len(data) - written
+
+    def _trim_backlog(self):
+        try:
+            queued = struct.unpack("i", fcntl.ioctl(self.slave, _TIOCINQ, b"\0\0\0\0"))[0]
+        except OSError:
+            return
+        if queued > BACKLOG:
+            try:
+                self.dropped_bytes += len(os.read(self.slave, queued - BACKLOG // 2))
+            except OSError:
+                pass
+
+    def close(self):
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass

@@ -1,0 +1,1 @@
+"""pyserial URL handlers of vnhost: ``vnsim://`` is the simulated VN-100 (``protocol_vnsim``)."""
