@@ -188,9 +188,13 @@ class Device:
             sent += 1
             log.debug("-> %s", describe)
             deadline = self.clock.now() + timeout
+            candidate = None  # a reply taken for a late one; ours after all if nothing else comes
             while True:
                 packet = self._next_packet(deadline)
                 if packet is None:
+                    if candidate is not None:
+                        self._mark_stale(key, sent - 1)
+                        return candidate
                     break
                 heard = True
                 if packet.cmd == "ERR":
@@ -206,7 +210,8 @@ class Device:
                     raise DeviceError(code, describe)
                 if self._key_of(packet) == key:
                     if self._consume_stale(key):
-                        log.debug("dropped a late reply to an earlier %s", describe)
+                        log.debug("set aside a reply that may be late, to an earlier %s", describe)
+                        candidate = packet
                         continue
                     self._mark_stale(key, sent - 1)
                     log.debug("<- %s", ",".join((packet.cmd,) + packet.fields))
@@ -352,6 +357,8 @@ class Device:
         self._compare(value, echoed, packet.fields[1:], "echo", skip)
         if cls is SerialBaudRate:
             self._set_port_baud(value.baud)
+        if cls is CommunicationProtocolControl:
+            self.checksum = CHECKSUM_16 if value.serial_checksum == value.CHECKSUM_CRC16 else CHECKSUM_8
         if not verify:
             return echoed
         texts = self.transact("RRG", [cls.id]).fields[1:]

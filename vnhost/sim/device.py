@@ -66,7 +66,7 @@ class SimulatedVN100:
         self.received = []            # every command line accepted, for tests: (time, text)
         self._inbuf = b""
         self._replies = deque()       # (time, bytes), in time order
-        self._next_sample = 0.0
+        self._origin, self._k = 0.0, 0   # async samples fall at _origin + k / rate
         self._busy_until = -math.inf
         self._reboot_until = -math.inf
         self._async_paused = False
@@ -253,7 +253,15 @@ class SimulatedVN100:
         self.regs = copy.deepcopy(self.flash)
         self._async_paused = False
         self._inbuf = b""
-        self._next_sample = self._reboot_until
+        self._restart_samples(self._reboot_until)
+
+    def _restart_samples(self, start):
+        self._origin, self._k = start, 0
+
+    @property
+    def _next_sample(self):
+        rate = self.regs[7][0]
+        return self._origin + self._k / rate if rate else math.inf
 
     # ---- registers -----------------------------------------------------------------------------
 
@@ -337,7 +345,7 @@ class SimulatedVN100:
             raise CommandError(E_PARAM)
         self._check_bandwidth(self.regs[6][0], rate)
         self.regs[7] = [rate]
-        self._next_sample = now + (1.0 / rate if rate else 0.0)
+        self._restart_samples(now + (1.0 / rate if rate else 0.0))
         return self.regs[7]
 
     def _write_30(self, reg, numbers, now):
@@ -430,9 +438,9 @@ class SimulatedVN100:
                 header = ASYNC_TYPES[self.regs[6][0]]
                 count = int(round(sample_t * rate))
                 out.append(self._async_line(header, self.sample(sample_t), count))
-                self._next_sample = sample_t + 1.0 / rate
+                self._k += 1
             else:
                 break
-        if not self._async_active():
-            self._next_sample = max(self._next_sample, now)
+        if not self._async_active() and self._next_sample < now:
+            self._restart_samples(now)
         return b"".join(out)

@@ -1,0 +1,174 @@
+"""The serial client against the simulator: one suite, run in-process and over a real pty."""
+
+import pytest
+
+from vnhost.errors import ConfigError, DeviceError, NoDeviceError, WriteVerifyError
+from vnhost.protocol import CHECKSUM_16
+from vnhost.registers import (REGISTERS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+                              CommunicationProtocolControl, HsiMode, HsiOutput, MagCalControl,
+                              MagCompensation, ModelNumber)
+from vnhost.device import Device
+
+
+@pytest.mark.parametrize("profile,firmware,generation", [("fw1", "1.1.140.0", 1), ("fw2", "2.1.0.0", 2),
+                                                          ("fw3", "3.1.0.0", 3)])
+def test_identify_every_profile(backend, profile, firmware, generation):
+    device, _ = backend(profile=profile)
+    assert device.info.firmware == firmware
+    assert device.generation == generation
+    assert device.info.model.startswith("VN-100")
+    assert isinstance(device.info.serial_number, int)
+
+
+@pytest.mark.parametrize("profile", ["fw1", "fw2", "fw3"])
+def test_every_known_register_reads_and_decodes(backend, profile):
+    device, _ = backend(profile=profile)
+    for reg in sorted(REGISTERS):
+        value = device.read_register(reg)
+        assert type(value).id == reg
+
+
+def test_write_register_23_verifies_and_keeps_negative_values(backend):
+    device, engine = backend()
+    value = MagCompensation(((1.01, -0.02, 0.003), (-0.02, 0.98, 0.0), (0.003, 0.0, 1.0)),
+                            (-0.01, 0.123456, -0.25))
+    readback = device.write_register(value)
+    for a, b in zip(value.flat(), readback.flat()):
+        assert abs(a - b) < 1e-6
+    assert engine.regs[23][9] == pytest.approx(-0.01)
+
+
+def test_hsimode_reset_is_not_expected_to_read_back(backend):
+    device, engine = backend(profile="fw2")
+    control = device.read_register(MagCalControl)
+    reset = control.replace(device.generation, mode=HsiMode.RESET)
+    after = device.write_register(reset)
+    assert after.mode(device.generation) is HsiMode.RUN  # fw2 keeps the previous mode
+    assert device.read_register(CalculatedMagCal) == CalculatedMagCal()
+
+
+def test_device_errors_carry_their_code(backend):
+    device, _ = backend(profile="fw3")
+    with pytest.raises(DeviceError) as info:
+        device.transact("RRG", [99])
+    assert info.value.code == 8
+    with pytest.raises(DeviceError) as info:
+        device.transact("WRG", [1, "X"])
+    assert info.value.code == 9
+    with pytest.raises(DeviceError) as info:
+        device.transact("WRG", [44, 1, 1])
+    assert info.value.code == 5
+    with pytest.raises(DeviceError) as info:
+        device.transact("WRG", [44, 1, 1, 5, 7])
+    assert info.value.code == 6
+    with pytest.raises(DeviceError) as info:
+        device.transact("WRG", [44, 1, 2, 5])
+    assert info.value.code == 7
+    with pytest.raises(DeviceError) as info:
+        device.transact("TAR")
+    assert info.value.code == 4
+
+
+def test_client_refuses_to_write_a_read_only_register(backend):
+    device, _ = backend()
+    with pytest.raises(ConfigError):
+        device.write_register(ModelNumber("x"))
+
+
+def test_async_lines_arrive_and_interleave_with_replies(backend):
+    device, _ = backend()
+    first = device.read_async(timeout=1.0)
+    assert first is not None and first.kind == "YMR"
+    assert len(first.values["mag"]) == 3
+    for _ in range(5):
+        device.read_register(MagCompensation)
+    messages = [device.read_async(timeout=1.0) for _ in range(3)]
+    assert all(m is not None and m.kind == "YMR" for m in messages)
+
+
+def test_async_type_and_rate_follow_registers_6_and_7(backend):
+    device, _ = backend()
+    device.write_register(AsyncDataOutputType(10))
+    device.write_register(AsyncDataOutputFrequency(20))
+    device.async_messages.clear()
+    kinds = {device.read_async(timeout=1.0).kind for _ in range(3)}
+    assert kinds == {"MAG"}
+
+
+def test_pause_and_resume_async(backend):
+    device, _ = backend()
+    device.pause_async()
+    assert device.read_async(timeout=0.3) is None
+    device.resume_async()
+    assert device.read_async(timeout=1.0) is not None
+
+
+def test_crc16_mode_round_trip(backend):
+    device, engine = backend()
+    control = device.read_register(CommunicationProtocolControl)
+    device.write_register(CommunicationProtocolControl(*control.flat()[:4], 3, control.spi_checksum,
+                                                       control.error_mode))
+    assert device.checksum == CHECKSUM_16
+    assert device.read_register(ModelNumber).model
+    assert engine.received[-1][1].startswith("VNRRG")
+
+
+def test_write_settings_persist_across_reset(backend):
+    device, engine = backend()
+    changed = MagCompensation(B=(0.05, 0.0, 0.0))
+    device.write_register(changed)
+    device.write_settings()
+    device.write_register(MagCompensation(B=(0.07, 0.0, 0.0)))
+    device.reset()
+    assert device.read_register(MagCompensation).B[0] == pytest.approx(0.05)
+    device.restore_factory_settings()
+    assert device.read_register(MagCompensation) == MagCompensation()
+
+
+def test_queue_is_bounded_and_counts_drops():
+    device = Device.open("vnsim://?speed=max", async_queue=5)
+    device.clock.sleep(2.0)  # 80 lines at 40 Hz pile up
+    device.poll()
+    assert len(device.async_messages) == 5
+    assert device.async_dropped >= 70
+    device.close()
+
+
+def test_no_such_port():
+    with pytest.raises(NoDeviceError):
+        Device.open("/dev/does-not-exist-vnhost")
+
+
+def test_bad_url_option_is_a_config_error():
+    with pytest.raises(ConfigError):
+        Device.open("vnsim://?colour=blue")
+
+
+def test_second_client_on_a_locked_pty_is_refused():
+    from vnhost.errors import PortBusyError
+    from conftest import pty_simulator
+    with pty_simulator() as (path, _):
+        first = Device.open(path)
+        try:
+            with pytest.raises(PortBusyError):
+                Device.open(path)
+        finally:
+            first.close()
+        Device.open(path).close()  # free again once the first closed
+
+
+def test_pty_can_be_opened_again_and_again():
+    from conftest import pty_simulator
+    with pty_simulator() as (path, _):
+        for _ in range(5):
+            with Device.open(path) as device:
+                assert device.read_register(ModelNumber).model
+
+
+def test_hsi_output_meanings_per_generation():
+    c = MagCalControl(1, 3, 5)
+    assert c.output(2) is HsiOutput.ONBOARD and c.output(1) is HsiOutput.ONBOARD
+    assert MagCalControl(1, 0, 5).output(1) is HsiOutput.OFF
+    assert MagCalControl(1, 0, 5).output(2) is None
+    with pytest.raises(ConfigError):
+        MagCalControl.build(HsiMode.RUN, HsiOutput.OFF, 5, 3)
