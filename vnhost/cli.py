@@ -236,8 +236,13 @@ def _sim_options(func):
 
 @cli.command()
 @_sim_options
-def sim(**options):
-    """Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line."""
+@click.option("--truth-out", type=click.Path(dir_okay=False, writable=True), default=None,
+              help="When stopping, write the true parameters and remaining error here (JSON).")
+def sim(truth_out, **options):
+    """Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line.
+
+    Times in options are simulated seconds from the start. The simulator serves until SIGINT or
+    SIGTERM (exit 0), or until the simulated device is unplugged (close_at)."""
     from .sim.clock import make_clock
     from .sim.device import SimulatedVN100
     from .sim.options import from_mapping
@@ -259,6 +264,10 @@ def sim(**options):
         server.serve(lambda: bool(stop))
     finally:
         server.close()
+        if truth_out:
+            with open(truth_out, "w") as f:
+                json.dump(engine.truth_report(), f, indent=2)
+                f.write("\n")
 
 
 def main(argv=None):

@@ -1,9 +1,11 @@
-"""A simulated VN-100: the register map, the command set and the asynchronous output, driven by time.
+"""A simulated VN-100: registers, commands, asynchronous output, the on-board estimator and faults.
 
 The engine owns no clock and no port. A transport (the in-process ``vnsim://`` port or the
 pseudo-terminal server) hands it the bytes it received with ``receive(data, now)`` and collects what
 it sends with ``output(now)``; ``next_event()`` says when it next has something to say, so a virtual
-clock can jump straight there.
+clock can jump straight there. Everything that happens between two calls (estimator ticks, async
+samples, faults) is run in time order, so the bytes depend only on the seed, the options and the
+input with its times, never on how often the transport calls in.
 """
 
 import copy
@@ -14,22 +16,28 @@ from collections import deque
 import numpy as np
 
 from ..protocol import ASYNC_RATES, ASYNC_TYPES, BAUD_RATES, checksum8, crc16
-from ..registers import REGISTERS, firmware_generation, HSI_OUTPUT_WIRE
+from ..registers import HSI_OUTPUT_WIRE, REGISTERS, firmware_generation
+from .estimator import TICK, OnboardEstimator
+from .motion import make_motion
 from .options import from_mapping
 from .profiles import PROFILES
-from .world import SlowTumble, quaternion_from_matrix, seeded_world, ypr_from_matrix
+from .truth import Truth
+from .world import (World, draw_hard_iron, draw_soft_iron, quaternion_from_matrix, rotation_vector,
+                    ypr_from_matrix)
 
 INPUT_BUFFER = 256
 WNV_SECONDS = 0.5
 REBOOT_SECONDS = 1.5
+NOISE_BURST = 96                   # bytes of line noise a noise_at fault sends
+ATTITUDE_ERROR = 0.002             # radians: how well the attitude filter knows the vertical
 
 # Error codes, as the manual numbers them.
 E_OVERFLOW, E_CHECKSUM, E_COMMAND, E_FEW, E_MANY, E_PARAM, E_REGISTER, E_ACCESS, E_BAUD = (
     2, 3, 4, 5, 6, 7, 8, 9, 12)
 
 # Fixed field widths of the asynchronous output (VectorNav's sample VNYMR line).
-_ASYNC_FORMAT = {"ypr": "%+08.3f", "quat": "%+09.6f", "mag": "%+08.4f", "accel": "%+07.3f",
-                 "gyro": "%+010.6f", "temp": "%+05.1f", "pressure": "%+07.3f"}
+_ASYNC_FORMAT = {"ypr": "%+08.3f", "quat": "%+09.6f", "mag": "%+08.4f", "mag_imu": "%+08.4f",
+                 "accel": "%+07.3f", "gyro": "%+010.6f", "temp": "%+05.1f", "pressure": "%+07.3f"}
 _ASYNC_GROUPS = {
     "YPR": ("ypr",), "QTN": ("quat",), "QMR": ("quat", "mag", "accel", "gyro"), "MAG": ("mag",),
     "ACC": ("accel",), "GYR": ("gyro",), "MAR": ("mag", "accel", "gyro"),
@@ -38,6 +46,7 @@ _ASYNC_GROUPS = {
 _SENSOR_REGISTERS = {8: ("ypr",), 9: ("quat",), 17: ("mag",), 18: ("accel",), 19: ("gyro",),
                      20: ("mag", "accel", "gyro"), 27: ("ypr", "mag", "accel", "gyro")}
 _NUMBER = re.compile(r"\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*\Z")
+_IDENTITY12 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
 
 
 class CommandError(Exception):
@@ -46,56 +55,73 @@ class CommandError(Exception):
         self.code = code
 
 
+def make_world(options, rng):
+    """The World that the options describe; ``seed`` values are drawn from ``rng``."""
+    hard = options["hard_iron"]
+    soft = options["soft_iron"]
+    hard = draw_hard_iron(rng) if hard == "seed" else np.array(hard)
+    soft = draw_soft_iron(rng) if soft == "seed" else np.array(soft).reshape(3, 3)
+    return World(field=options["field"], dip_deg=options["dip"], hard_iron=hard, soft_iron=soft,
+                 noise=options["noise"], dc_bias=options["dc_bias"], dc_period=options["dc_period"],
+                 ac_ripple=options["ac_ripple"], ac_freq=options["ac_freq"], gradient=options["gradient"])
+
+
 class SimulatedVN100:
     """The device. ``options`` as in ``vnhost.sim.options``; ``world`` and ``motion`` may be given."""
 
     def __init__(self, options=None, world=None, motion=None):
-        self.options = from_mapping(options or {})
-        self.profile = PROFILES[self.options["profile"]]
+        o = self.options = from_mapping(options or {})
+        self.profile = PROFILES[o["profile"]]
         self.generation = firmware_generation(self.profile.firmware)
-        self.rng = np.random.default_rng(self.options["seed"])
-        self.world = world if world is not None else seeded_world(self.rng)
-        self.motion = motion if motion is not None else SlowTumble()
-        fmt = self.options["number_format"]
+        seeds = np.random.SeedSequence(o["seed"]).spawn(4)
+        world_rng, self.rng, self._rng_reads, self._rng_faults = (np.random.default_rng(s) for s in seeds)
+        self.world = world if world is not None else make_world(o, world_rng)
+        start = None if o["motion_start"] == "reset" else o["motion_start"]
+        self.motion = motion if motion is not None else make_motion(o["motion"], start)
+        self.truth = Truth(self.world)
+        self.estimator = OnboardEstimator(use_gravity=o["estimator"] == "gravity")
+        fmt = o["number_format"]
         self.number_format = self.profile.number_format if fmt == "profile" else fmt
-        errfmt = self.options["error_format"]
+        errfmt = o["error_format"]
         self.error_format = self.profile.error_format if errfmt == "profile" else errfmt
-        self.line_ending = {"crlf": b"\r\n", "lf": b"\n", "cr": b"\r"}[self.options["line_ending"]]
+        readback = o["hsi_reset"]
+        self.hsi_reset_readback = self.profile.hsi_reset_readback if readback == "profile" else readback
+        self.line_ending = {"crlf": b"\r\n", "lf": b"\n", "cr": b"\r"}[o["line_ending"]]
         self.flash = self._factory_registers()
+        if o["baud_mismatch"]:
+            self.flash[5] = [o["baud_mismatch"]]
         self.regs = copy.deepcopy(self.flash)
-        self.received = []            # every command line accepted, for tests: (time, text)
+        self.host_baud = None         # the rate the host's port is set to, where the transport knows it
+        self.received = []            # every command line accepted: (time, text), for tests
+        self.closed = False           # close_at has passed: the transport should drop the port
+        self.known_disturbance = False
         self._inbuf = b""
         self._replies = deque()       # (time, bytes), in time order
-        self._origin, self._k = 0.0, 0   # async samples fall at _origin + k / rate
+        self._samples = deque()       # (time, bytes), in time order
+        self._origin, self._k = 0.0, 0    # async samples fall at _origin + k / rate
+        self._next_tick = 0.0
         self._busy_until = -math.inf
         self._reboot_until = -math.inf
+        self._silent = False
         self._async_paused = False
-        self.known_disturbance = False
+        self._faults = sorted((t, name) for name in ("noise_at", "reset_at", "silent_at", "close_at")
+                              for t in [o[name]] if t is not None)
 
     # ---- state ---------------------------------------------------------------------------------
 
     def _factory_registers(self):
-        p = self.profile
         return {
             5: [115200], 6: [14], 7: [40],
             21: [1.0, 0.0, 1.8, 0.0, 0.0, -9.793746],
-            23: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            23: list(_IDENTITY12),
             30: [0, 0, 0, 0, 1, 0, 1],
-            44: list(p.reg44),
-            47: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            44: list(self.profile.reg44),
+            47: list(_IDENTITY12),
         }
 
     @property
     def baud(self):
         return self.regs[5][0]
-
-    def _reg23(self):
-        r = self.regs[23]
-        return np.array(r[:9], dtype=float).reshape(3, 3), np.array(r[9:], dtype=float)
-
-    def _reg47(self):
-        r = self.regs[47]
-        return np.array(r[:9], dtype=float).reshape(3, 3), np.array(r[9:], dtype=float)
 
     def compensate(self, raw):
         """The output pipeline: raw, then register 23, then register 47 when HSIOutput says so.
@@ -104,29 +130,127 @@ class SimulatedVN100:
         output_mode = self.regs[44][1]
         if self.generation == 1 and output_mode == 0:
             return raw, raw
-        C23, B23 = self._reg23()
-        after23 = C23 @ (raw - B23)
+        r23 = self.regs[23]
+        after23 = np.array(r23[:9]).reshape(3, 3) @ (raw - np.array(r23[9:]))
         if output_mode == 3:
-            C47, B47 = self._reg47()
-            return after23, C47 @ (after23 - B47)
+            r47 = self.regs[47]
+            return after23, np.array(r47[:9]).reshape(3, 3) @ (after23 - np.array(r47[9:]))
         return after23, after23
 
-    def sample(self, t):
+    def sample(self, t, rng=None):
         """Every sensor value at time t, as the groups the output formats name."""
-        R, omega = self.motion.attitude(t)
-        raw = self.world.raw_mag(R, self.rng)
+        rng = self.rng if rng is None else rng
+        R, omega, linear, position = self.motion.state(t)
+        raw = self.world.raw_mag(R, t, rng, position)
         after23, mag = self.compensate(raw)
         return {
             "ypr": ypr_from_matrix(R), "quat": quaternion_from_matrix(R), "mag": tuple(mag),
-            "mag_imu": tuple(after23), "accel": tuple(self.world.accel(R, self.rng)),
-            "gyro": tuple(self.world.gyro(omega, self.rng)), "temp": (25.0,), "pressure": (101.325,),
+            "mag_imu": tuple(after23), "accel": tuple(self.world.accel(R, rng, linear)),
+            "gyro": tuple(self.world.gyro(omega, rng)), "temp": (25.0,), "pressure": (101.325,),
         }
+
+    def truth_report(self):
+        """The truth (``vnhost.sim.truth``) for the registers as they are now."""
+        return self.truth.report(self.regs[23], self.regs[44], self.regs[47], self.generation)
+
+    # ---- time ----------------------------------------------------------------------------------
+
+    def _advance(self, now):
+        """Run estimator ticks, async samples and faults due up to ``now``, in time order."""
+        while True:
+            fault_t = self._faults[0][0] if self._faults else math.inf
+            sample_t = self._next_sample() if self._async_active() else math.inf
+            t = min(fault_t, self._next_tick, sample_t)
+            if t > now:
+                break
+            if t == fault_t:
+                self._fault(*self._faults.pop(0))
+            elif t == self._next_tick:
+                self._tick(t)
+                self._next_tick = t + TICK
+            else:
+                self._emit_sample(t)
+        if not self._async_active() and self._next_sample() < now:
+            self._origin, self._k = now, 0
+
+    def _next_sample(self):
+        rate = self.regs[7][0]
+        if not rate:
+            return math.inf
+        return max(self._origin + self._k / rate, self._reboot_until)
+
+    def _tick(self, t):
+        if self.regs[44][0] != 1 or self.known_disturbance or t < self._reboot_until:
+            return
+        R, _, _, position = self.motion.state(t)
+        after23, _ = self.compensate(self.world.raw_mag(R, t, self.rng, position))
+        down = R.T @ rotation_vector(self.rng.normal(0.0, ATTITUDE_ERROR, 3)) @ np.array([0.0, 0.0, 1.0])
+        self.estimator.step(t, after23, down, self.regs[44][2])
+        self.regs[47] = [float(v) for v in self.estimator.C.ravel()] + [float(v) for v in self.estimator.B]
+
+    def _emit_sample(self, t):
+        header = ASYNC_TYPES[self.regs[6][0]]
+        count = int(round(t * self.regs[7][0]))
+        self._samples.append((t, self._async_line(header, self.sample(t), count)))
+        self._k += 1
+
+    def _fault(self, t, name):
+        if name == "noise_at":
+            noise = bytes(self._rng_faults.integers(0, 256, NOISE_BURST, dtype=np.uint8))
+            self._samples.append((t, noise.replace(b"\n", b"$")))
+        elif name == "reset_at":
+            self._reboot(t)
+        elif name == "silent_at":
+            self._silent = True
+        elif name == "close_at":
+            self.closed = True
+
+    def next_event(self):
+        """Simulated time of the next byte this device will send (inf if none is due)."""
+        if self._silent:
+            return math.inf
+        times = [self._replies[0][0] if self._replies else math.inf,
+                 self._samples[0][0] if self._samples else math.inf,
+                 self._faults[0][0] if self._faults else math.inf]
+        if self._async_active():
+            times.append(self._next_sample())
+        return min(times)
+
+    def output(self, now):
+        """Everything sent up to time ``now``, replies and asynchronous lines in time order."""
+        self._advance(now)
+        out = []
+        while True:
+            reply_t = self._replies[0][0] if self._replies else math.inf
+            sample_t = self._samples[0][0] if self._samples else math.inf
+            if min(reply_t, sample_t) > now:
+                break
+            queue = self._replies if reply_t <= sample_t else self._samples
+            out.append(self._line_fault(queue.popleft()[1]))
+        if self._silent:
+            return b""
+        data = b"".join(out)
+        if data and self._baud_mismatched():
+            data = bytes(self._rng_faults.integers(0, 256, len(data), dtype=np.uint8))
+        return data
+
+    def _baud_mismatched(self):
+        return (self.options["baud_mismatch"] is not None and self.host_baud is not None
+                and self.host_baud != self.baud)
+
+    def _line_fault(self, line):
+        rate = self.options["corrupt_rate"]
+        if rate and len(line) > 4 and self._rng_faults.random() < rate:
+            i = int(self._rng_faults.integers(1, len(line) - 4))
+            line = line[:i] + bytes([line[i] ^ 0x04]) + line[i + 1:]
+        return line
 
     # ---- input ---------------------------------------------------------------------------------
 
     def receive(self, data, now):
         """Bytes from the host at time ``now``."""
-        if now < self._reboot_until:
+        self._advance(now)
+        if now < self._reboot_until or self._silent or self._baud_mismatched():
             return
         self._inbuf += data
         while True:
@@ -153,6 +277,8 @@ class SimulatedVN100:
             text = body.decode("ascii")
         except UnicodeDecodeError:
             return self._error(E_COMMAND, now)
+        if self.options["err_rate"] and self._rng_faults.random() < self.options["err_rate"]:
+            return self._error(E_CHECKSUM, now)
         parts = text.split(",")
         if not parts[0].startswith("VN"):
             return self._error(E_COMMAND, now)
@@ -251,17 +377,12 @@ class SimulatedVN100:
     def _reboot(self, now):
         self._reboot_until = now + REBOOT_SECONDS
         self.regs = copy.deepcopy(self.flash)
+        r47 = self.regs[47]
+        self.estimator.reset(np.array(r47[:9]).reshape(3, 3), r47[9:])
         self._async_paused = False
+        self.known_disturbance = False
         self._inbuf = b""
-        self._restart_samples(self._reboot_until)
-
-    def _restart_samples(self, start):
-        self._origin, self._k = start, 0
-
-    @property
-    def _next_sample(self):
-        rate = self.regs[7][0]
-        return self._origin + self._k / rate if rate else math.inf
+        self._origin, self._k = self._reboot_until, 0
 
     # ---- registers -----------------------------------------------------------------------------
 
@@ -270,8 +391,6 @@ class SimulatedVN100:
             raise CommandError(E_PARAM)
         reg = int(text)
         if reg not in self.regs and reg not in (1, 2, 3, 4, 46) and reg not in _SENSOR_REGISTERS:
-            raise CommandError(E_REGISTER)
-        if reg == 46 and not self.profile.has_reg46 and self.generation < 3:
             raise CommandError(E_REGISTER)
         return reg
 
@@ -286,11 +405,17 @@ class SimulatedVN100:
         if reg == 4:
             return [p.firmware]
         if reg in _SENSOR_REGISTERS:
-            values = self.sample(now)
+            values = self.sample(now, self._rng_reads)
             return [self._format_number(v) for group in _SENSOR_REGISTERS[reg] for v in values[group]]
         if reg == 46:
-            return ["0", "0", self._format_number(0.0)] + [self._format_number(0.0)] * 3 + ["0"] * 8
+            return self._format_register(46, self._status())
         return self._format_register(reg, self.regs[reg])
+
+    def _status(self):
+        e = self.estimator
+        if not self.profile.has_reg46 or not e.mags:
+            return [0, 0, 0.0, 0.0, 0.0, 0.0] + [0] * 8
+        return [e.last_bin, len(e.mags), e.residual] + [float(v) for v in e.mags[-1]] + list(e.bins)
 
     def _format_register(self, reg, values):
         kinds = []
@@ -345,8 +470,16 @@ class SimulatedVN100:
             raise CommandError(E_PARAM)
         self._check_bandwidth(self.regs[6][0], rate)
         self.regs[7] = [rate]
-        self._restart_samples(now + (1.0 / rate if rate else 0.0))
+        self._origin, self._k = now + (1.0 / rate if rate else 0.0), 0
         return self.regs[7]
+
+    def _write_23(self, reg, numbers, now):
+        if not all(math.isfinite(v) for v in numbers):
+            raise CommandError(E_PARAM)
+        if abs(np.linalg.det(np.array(numbers[:9]).reshape(3, 3))) < 1e-9:
+            raise CommandError(E_PARAM)
+        self.regs[23] = list(numbers)
+        return self.regs[23]
 
     def _write_30(self, reg, numbers, now):
         values = self._integers(numbers)
@@ -361,9 +494,10 @@ class SimulatedVN100:
                 or not 1 <= rate <= 5:
             raise CommandError(E_PARAM)
         if mode == 2:
-            self.regs[47] = self._factory_registers()[47]
-            previous = self.regs[44][0]
-            mode = 1 if self.profile.hsi_reset_readback == "run" else previous
+            self.estimator.reset()
+            self.regs[47] = list(_IDENTITY12)
+            self.motion.start_at(now)
+            mode = 1 if self.hsi_reset_readback == "run" else self.regs[44][0]
         self.regs[44] = [mode, output, rate]
         return self.regs[44]
 
@@ -371,7 +505,9 @@ class SimulatedVN100:
         header = ASYNC_TYPES.get(ador)
         if header is None or not rate:
             return
-        length = len(self._async_line(header, self.sample(0.0), 0))
+        fields = sum(len(_ASYNC_FORMAT[g] % 0.0) + 1 for g in _ASYNC_GROUPS[header]
+                     for _ in range({"ypr": 3, "quat": 4}.get(g, 1 if g in ("temp", "pressure") else 3)))
+        length = len("$VN" + header + "*XX\r\n") + fields
         if length * 10 * rate > self.baud:
             raise CommandError(E_BAUD)
 
@@ -387,7 +523,9 @@ class SimulatedVN100:
         return "%02d" % reg if self.options["pad_ids"] else "%d" % reg
 
     def _reply(self, now, name, fields):
-        when = max(now, self._busy_until)
+        if self.options["drop_rate"] and self._rng_faults.random() < self.options["drop_rate"]:
+            return
+        when = max(now + self.options["delay_ms"] / 1000.0, self._busy_until)
         if self._replies:
             when = max(when, self._replies[-1][0])
         self._replies.append((when, self._frame(",".join(["VN" + name] + list(fields)))))
@@ -408,39 +546,10 @@ class SimulatedVN100:
     def _async_line(self, header, values, count):
         fields = []
         for group in _ASYNC_GROUPS[header]:
-            fmt = _ASYNC_FORMAT["mag" if group == "mag_imu" else group]
+            fmt = _ASYNC_FORMAT[group]
             fields.extend(fmt % v for v in values[group])
-        serial_count, serial_status = self.regs[30][0], self.regs[30][1]
-        if serial_count:
+        if self.regs[30][0]:
             fields.append("T%d" % count)
-        if serial_status:
+        if self.regs[30][1]:
             fields.append("S0000")
         return self._frame(",".join(["VN" + header] + fields))
-
-    def next_event(self):
-        """Simulated time of the next byte this device will send (inf if none is due)."""
-        t = self._replies[0][0] if self._replies else math.inf
-        if self._async_active():
-            t = min(t, max(self._next_sample, self._reboot_until))
-        return t
-
-    def output(self, now):
-        """Everything sent up to time ``now``, replies and asynchronous lines in time order."""
-        out = []
-        rate = self.regs[7][0]
-        while True:
-            reply_t = self._replies[0][0] if self._replies else math.inf
-            active = self._async_active()
-            sample_t = max(self._next_sample, self._reboot_until) if active else math.inf
-            if reply_t <= now and reply_t <= sample_t:
-                out.append(self._replies.popleft()[1])
-            elif sample_t <= now:
-                header = ASYNC_TYPES[self.regs[6][0]]
-                count = int(round(sample_t * rate))
-                out.append(self._async_line(header, self.sample(sample_t), count))
-                self._k += 1
-            else:
-                break
-        if not self._async_active() and self._next_sample < now:
-            self._restart_samples(now)
-        return b"".join(out)

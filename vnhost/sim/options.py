@@ -1,14 +1,17 @@
 """The simulator's options: one table for the ``vnsim://`` URL query and the ``vnhost sim`` flags.
 
 ``vnsim://?profile=fw3&seed=2`` and ``vnhost sim --profile fw3 --seed 2`` mean the same thing; an
-option ``corrupt_rate`` in the URL is ``--corrupt-rate`` on the command line. Unknown options and bad
-values raise ConfigError with the list of what is accepted.
+option ``corrupt_rate`` in the URL is ``--corrupt-rate`` on the command line. Times are simulated
+seconds from the start. Unknown options and bad values raise ConfigError with the list of what is
+accepted.
 """
 
+import math
 from collections import namedtuple
 from urllib.parse import parse_qsl, urlsplit
 
 from ..errors import ConfigError
+from ..protocol import BAUD_RATES
 from .profiles import PROFILES
 
 Option = namedtuple("Option", "name parse default help")
@@ -48,16 +51,109 @@ def _fraction(text):
     return value
 
 
+def _motion(text):
+    if text.startswith("file:") and len(text) > 5:
+        return text
+    return _choice("tumble", "axes", "planar", "hemisphere", "still")(text)
+
+
+_motion.choices = ("tumble", "axes", "planar", "hemisphere", "still", "file:PATH")
+
+
+def _start(text):
+    if str(text).lower() == "reset":
+        return "reset"
+    value = float(text)
+    if value < 0:
+        raise ValueError("reset, or seconds from the start")
+    return value
+
+
+def _vector(count):
+    def parse(text):
+        if str(text).lower() == "seed":
+            return "seed"
+        values = [float(v) for v in str(text).replace(" ", "").split(",")]
+        if len(values) != count:
+            raise ValueError("{} comma-separated numbers, or seed".format(count))
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("finite numbers")
+        return tuple(values)
+    return parse
+
+
+def _nonnegative(text):
+    value = float(text)
+    if not value >= 0 or not math.isfinite(value):
+        raise ValueError("a number >= 0")
+    return value
+
+
+def _positive(text):
+    value = float(text)
+    if not value > 0 or not math.isfinite(value):
+        raise ValueError("a number > 0")
+    return value
+
+
+def _time(text):
+    if str(text).lower() == "none":
+        return None
+    return _nonnegative(text)
+
+
+def _baud(text):
+    if str(text).lower() == "none":
+        return None
+    value = int(text)
+    if value not in BAUD_RATES:
+        raise ValueError("a VN-100 baud rate")
+    return value
+
+
 OPTIONS = (
     Option("profile", _choice(*sorted(PROFILES)), "fw2", "firmware profile"),
     Option("seed", int, 1, "random seed: the same seed and input give the same bytes"),
     Option("speed", _speed, 1.0, "simulated seconds per wall second, or max (virtual time)"),
+    Option("motion", _motion, "tumble", "motion script"),
+    Option("motion_start", _start, "reset", "when the motion starts: reset (of the estimator) or seconds"),
+    Option("estimator", _choice("magnetometer", "gravity"), "magnetometer",
+           "on-board estimator: magnetometer-only (symmetric register 47) or gravity-aligned"),
+    Option("hsi_reset", _choice("profile", "previous", "run"), "profile",
+           "what HSIMode reads back after a reset"),
+    Option("field", _positive, 0.5, "Earth's field strength, Gauss"),
+    Option("dip", lambda t: _bounded(t, -90, 90), 60.0, "dip (inclination) angle, degrees"),
+    Option("hard_iron", _vector(3), "seed", "true hard iron x,y,z in Gauss, or seed"),
+    Option("soft_iron", _vector(9), "seed", "true soft iron, 9 values row-major, or seed"),
+    Option("noise", _nonnegative, 0.001, "magnetometer noise per axis, Gauss (1 sigma)"),
+    Option("dc_bias", _nonnegative, 0.0, "a DC bias (MB_DC) stepping on and off, Gauss"),
+    Option("dc_period", _positive, 10.0, "seconds the DC bias stays on, then off"),
+    Option("ac_ripple", _nonnegative, 0.0, "an AC ripple (MB_AC), Gauss amplitude"),
+    Option("ac_freq", _positive, 7.0, "frequency of the AC ripple, Hz"),
+    Option("gradient", _nonnegative, 0.0, "field gradient from steel nearby, Gauss per metre"),
+    Option("corrupt_rate", _fraction, 0.0, "fraction of output lines with a corrupted byte"),
+    Option("drop_rate", _fraction, 0.0, "fraction of replies dropped"),
+    Option("err_rate", _fraction, 0.0, "fraction of valid commands answered $VNERR,03"),
+    Option("delay_ms", _nonnegative, 0.0, "replies delayed by this many milliseconds"),
+    Option("noise_at", _time, None, "a burst of line noise at this time, seconds"),
+    Option("reset_at", _time, None, "a spontaneous reset at this time (registers revert to flash)"),
+    Option("silent_at", _time, None, "the device goes silent at this time"),
+    Option("close_at", _time, None, "the port closes (unplugged) at this time"),
+    Option("baud_mismatch", _baud, None,
+           "the device's true baud rate: bytes are garbled until the host sets it"),
     Option("number_format", _choice("profile", "fixed", "exp", "short"), "profile",
            "how register replies print floats"),
     Option("pad_ids", _flag, True, "pad register ids in replies to two digits"),
     Option("error_format", _choice("profile", "dec", "hex"), "profile", "error codes in $VNERR"),
     Option("line_ending", _choice("crlf", "lf", "cr"), "crlf", "what ends each line sent"),
 )
+
+
+def _bounded(text, lo, hi):
+    value = float(text)
+    if not lo <= value <= hi:
+        raise ValueError("between {} and {}".format(lo, hi))
+    return value
 
 BY_NAME = {o.name: o for o in OPTIONS}
 

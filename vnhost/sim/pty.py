@@ -14,6 +14,9 @@ import tty
 
 BACKLOG = 4096
 _TIOCINQ = getattr(termios, "TIOCINQ", getattr(termios, "FIONREAD", 0x541B))
+_SPEEDS = {getattr(termios, "B%d" % rate): rate
+           for rate in (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+           if hasattr(termios, "B%d" % rate)}
 
 
 class PtyServer:
@@ -33,10 +36,15 @@ class PtyServer:
         self.dropped_bytes = 0
 
     def serve(self, should_stop):
-        """Run until ``should_stop()`` is true; it is checked at least every 0.2 s of wall time."""
+        """Run until ``should_stop()`` is true (checked at least every 0.2 s of wall time) or the
+        simulated device is unplugged (``close_at``): then both sides of the pty are closed."""
         while not should_stop():
             now = self.clock.now()
+            self.engine.host_baud = self._host_baud()
             self._send(self.engine.output(now))
+            if self.engine.closed:
+                self.close()
+                return
             wait = (self.engine.next_event() - self.clock.now()) / self.clock.speed
             wait = min(max(wait, 0.0), 0.2)
             try:
@@ -47,6 +55,14 @@ class PtyServer:
                 data = self._read()
                 if data:
                     self.engine.receive(data, self.clock.now())
+
+    def _host_baud(self):
+        """The rate the client set on the port (termios is shared by every open of the slave)."""
+        try:
+            speed = termios.tcgetattr(self.slave)[5]
+        except termios.error:
+            return None
+        return _SPEEDS.get(speed)
 
     def _read(self):
         try:
@@ -85,3 +101,4 @@ class PtyServer:
                 os.close(fd)
             except OSError:
                 pass
+        self.master = self.slave = -1

@@ -7,6 +7,8 @@ part of pyserial's interface that a client of the device uses: ``read`` with a t
 ``vn_clock``, which a client should use for its own deadlines.
 """
 
+import errno
+
 from ..errors import PortError
 from ..sim.clock import make_clock
 from ..sim.device import SimulatedVN100
@@ -51,9 +53,14 @@ class Serial:
     def _check_open(self):
         if not self.is_open:
             raise PortError("vnsim port is closed")
+        if self.sim.closed:
+            raise OSError(errno.EIO, "device disconnected (simulated close_at)")
 
     def _pump(self):
+        self.sim.host_baud = self.baudrate
         data = self.sim.output(self.vn_clock.now())
+        if self.sim.closed:
+            raise OSError(errno.EIO, "device disconnected (simulated close_at)")
         if data:
             self._out += data
             excess = len(self._out) - READ_BUFFER
@@ -64,6 +71,7 @@ class Serial:
     def write(self, data):
         self._check_open()
         self._pump()
+        self.sim.host_baud = self.baudrate
         self.sim.receive(bytes(data), self.vn_clock.now())
         return len(data)
 

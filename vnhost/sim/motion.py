@@ -1,0 +1,163 @@
+"""Motion scripts: smooth attitude trajectories at the calm rates of a person turning a device.
+
+A script gives the body-to-NED attitude as a function of the time since it started. Before it starts
+(by default: until the on-board estimator is reset, as a person starts turning when told to) the
+device holds the script's first pose; a hand-held device also sways by a few degrees all the time,
+and the hand's small linear accelerations (a few tenths of m/s^2) reach the accelerometer.
+
+``tumble`` covers the sphere; ``axes`` is AN012's complete revolution about each principal axis in
+turn; ``planar`` is a car (yaw, a few degrees of tilt); ``hemisphere`` never turns the device past
+its side; ``still`` sits on a table; ``file:PATH`` replays timestamped quaternions (``t x y z w``
+per line, scalar last as the VN-100 prints it; ``#`` starts a comment).
+"""
+
+import math
+
+import numpy as np
+
+from ..errors import ConfigError
+from .world import matrix_from_quaternion, matrix_from_ypr, quaternion_from_matrix, rotation_vector
+
+NAMES = ("tumble", "axes", "planar", "hemisphere", "still")
+
+
+def _smoothstep(x):
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3 - 2 * x)
+
+
+class Motion:
+    """Base: ``pose(tau)`` is the script; ``state(t)`` adds the start time, sway and the hand."""
+
+    held = True          # sways and jiggles like a device in a person's hands
+
+    def __init__(self, start=None):
+        self.start = start
+
+    def start_at(self, t):
+        """Start the script at t unless it has started already (the estimator reset does this)."""
+        if self.start is None:
+            self.start = t
+
+    def pose(self, tau):
+        raise NotImplementedError
+
+    def _attitude(self, t):
+        tau = 0.0 if self.start is None else max(0.0, t - self.start)
+        R = self.pose(tau)
+        if self.held:
+            sway = 0.07 * np.array([math.sin(0.31 * t), math.sin(0.47 * t + 1.0), math.sin(0.23 * t + 2.0)])
+            R = R @ rotation_vector(sway)
+        return R
+
+    def state(self, t):
+        """(R, omega in body rad/s, linear acceleration in NED m/s^2, position in metres)."""
+        R = self._attitude(t)
+        dt = 1e-3
+        W = R.T @ (self._attitude(t + dt) - self._attitude(t - dt)) / (2 * dt)
+        omega = (0.5 * (W[2, 1] - W[1, 2]), 0.5 * (W[0, 2] - W[2, 0]), 0.5 * (W[1, 0] - W[0, 1]))
+        if not self.held:
+            return R, omega, np.zeros(3), np.zeros(3)
+        amp, w = 0.06, np.array([1.9, 2.3, 1.6])
+        phase = w * t + np.array([0.0, 1.0, 2.0])
+        position = amp * np.sin(phase)
+        accel = -amp * w * w * np.sin(phase)
+        return R, omega, accel, position
+
+
+class Tumble(Motion):
+    def pose(self, tau):
+        # yaw and roll turn on, pitch swings +-80 degrees: about 60 degrees/s on average
+        return matrix_from_ypr(0.35 * tau + 0.3, 1.4 * math.sin(0.61 * tau), 0.9 * tau)
+
+
+class Axes(Motion):
+    """A full turn about body x, then y, then z, 8 s each with a second's pause between; repeats."""
+
+    TURN, PAUSE = 8.0, 1.0
+
+    def pose(self, tau):
+        cycle = 3 * (self.TURN + self.PAUSE)
+        local = tau % cycle
+        axis = int(local // (self.TURN + self.PAUSE))
+        angle = 2 * math.pi * _smoothstep((local - axis * (self.TURN + self.PAUSE)) / self.TURN)
+        v = np.zeros(3)
+        v[axis] = angle
+        return matrix_from_ypr(0.3, 0.0, 0.0) @ rotation_vector(v)
+
+
+class Planar(Motion):
+    held = False
+
+    def pose(self, tau):
+        return matrix_from_ypr(0.5 * tau + 0.3, 0.05 * math.sin(0.7 * tau), 0.06 * math.sin(0.5 * tau + 1.0))
+
+
+class Hemisphere(Motion):
+    def pose(self, tau):
+        return matrix_from_ypr(0.55 * tau + 0.3, 0.75 * math.sin(0.41 * tau), 0.75 * math.sin(0.27 * tau + 0.5))
+
+
+class Still(Motion):
+    held = False
+
+    def pose(self, tau):
+        return matrix_from_ypr(0.5, 0.0, 0.0)
+
+
+class FromFile(Motion):
+    """Timestamped quaternions, interpolated (normalised linear blend between neighbours)."""
+
+    def __init__(self, path, start=None):
+        super().__init__(start)
+        rows = []
+        try:
+            with open(path) as f:
+                for number, line in enumerate(f, 1):
+                    text = line.split("#")[0].replace(",", " ").split()
+                    if not text:
+                        continue
+                    if len(text) != 5:
+                        raise ConfigError("{}:{}: expected 't x y z w'".format(path, number))
+                    rows.append([float(v) for v in text])
+        except OSError as exc:
+            raise ConfigError("cannot read motion file {}: {}".format(path, exc)) from None
+        except ValueError:
+            raise ConfigError("{}: not a number on line {}".format(path, number)) from None
+        if not rows:
+            raise ConfigError("motion file {} has no samples".format(path))
+        data = np.array(sorted(rows))
+        self.times, self.quats = data[:, 0] - data[0, 0], data[:, 1:]
+        for i in range(1, len(self.quats)):  # keep neighbours on the same hemisphere
+            if np.dot(self.quats[i], self.quats[i - 1]) < 0:
+                self.quats[i] = -self.quats[i]
+
+    def pose(self, tau):
+        i = int(np.searchsorted(self.times, tau))
+        if i <= 0:
+            return matrix_from_quaternion(self.quats[0])
+        if i >= len(self.times):
+            return matrix_from_quaternion(self.quats[-1])
+        t0, t1 = self.times[i - 1], self.times[i]
+        f = (tau - t0) / (t1 - t0) if t1 > t0 else 0.0
+        return matrix_from_quaternion((1 - f) * self.quats[i - 1] + f * self.quats[i])
+
+
+def make_motion(name, start=None):
+    """A motion by name (``tumble``, ..., ``file:PATH``); ``start`` None means at the estimator reset."""
+    classes = {"tumble": Tumble, "axes": Axes, "planar": Planar, "hemisphere": Hemisphere, "still": Still}
+    if name.startswith("file:"):
+        return FromFile(name[5:], start)
+    if name not in classes:
+        raise ConfigError("unknown motion {!r} (known: {}, file:PATH)".format(name, ", ".join(NAMES)))
+    return classes[name](start)
+
+
+def write_motion_file(path, motion, seconds, rate=20.0):
+    """Record a motion as a ``file:`` script (used by tests and to hand-edit a trajectory)."""
+    with open(path, "w") as f:
+        f.write("# t x y z w\n")
+        for k in range(int(seconds * rate) + 1):
+            t = k / rate
+            x, y, z, w = quaternion_from_matrix(motion.pose(t))
+            f.write("%.4f %.9f %.9f %.9f %.9f\n" % (t, x, y, z, w))

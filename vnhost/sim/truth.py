@@ -1,0 +1,90 @@
+"""What the simulator knows and the device cannot: the true parameters and the true remaining error.
+
+For any compensation of the raw field, ``m_out = C (m_raw - B)``, the error is measured over a dense
+set of attitudes, noise-free: the heading computed from the compensated field (tilt-compensated
+with the true roll and pitch) against the true heading, worst and RMS, and the spread of the
+compensated norm. ``effective`` turns a register 23/44/47 state into that one compensation.
+"""
+
+import numpy as np
+
+from .world import matrix_from_ypr
+
+
+def _attitudes():
+    yaws = np.radians(np.arange(0.0, 360.0, 15.0))
+    pitches = np.radians(np.arange(-80.0, 81.0, 10.0))
+    rolls = np.radians(np.arange(-180.0, 180.0, 20.0))
+    out = [(y, p, r) for y in yaws for p in pitches for r in rolls]
+    return np.array(out)
+
+
+_GRID = _attitudes()
+_ROTATIONS = np.array([matrix_from_ypr(*a) for a in _GRID])
+_TILTS = np.array([matrix_from_ypr(0.0, p, r) for _, p, r in _GRID])
+
+
+def compose(C23, B23, C47, B47):
+    """Register 47 applied after register 23, as one map of the raw field: (C47 C23, B23 + C23^-1 B47)."""
+    C23, C47 = np.asarray(C23, float), np.asarray(C47, float)
+    return C47 @ C23, np.asarray(B23, float) + np.linalg.solve(C23, np.asarray(B47, float))
+
+
+def effective(reg23, reg44, reg47, generation):
+    """The compensation of the raw field that the device's output carries (lists as in registers)."""
+    C23, B23 = np.array(reg23[:9], float).reshape(3, 3), np.array(reg23[9:], float)
+    C47, B47 = np.array(reg47[:9], float).reshape(3, 3), np.array(reg47[9:], float)
+    output = reg44[1]
+    if generation == 1 and output == 0:
+        return np.eye(3), np.zeros(3)
+    if output == 3:
+        return compose(C23, B23, C47, B47)
+    return C23, B23
+
+
+class Truth:
+    """The true state of a ``World``: parameters, and errors of any compensation."""
+
+    def __init__(self, world):
+        self.world = world
+
+    @property
+    def true_solution(self):
+        """(C, B) that undo the hard and soft iron exactly: C = S_d^-1, B = H_l."""
+        return np.linalg.inv(self.world.soft_iron), self.world.hard_iron.copy()
+
+    def raw_field(self):
+        """Noise-free raw readings at every attitude of the grid, N x 3."""
+        body = np.einsum("nji,j->ni", _ROTATIONS, self.world.field_ned)
+        return body @ self.world.soft_iron.T + self.world.hard_iron
+
+    def errors(self, C, B):
+        """Heading error (worst, RMS; degrees) and norm spread (percent) of m_out = C (m_raw - B)."""
+        C, B = np.asarray(C, float), np.asarray(B, float)
+        out = (self.raw_field() - B) @ C.T
+        level = np.einsum("nij,nj->ni", _TILTS, out)  # undo the true roll and pitch, keep yaw
+        measured = np.arctan2(-level[:, 1], level[:, 0])
+        err = np.degrees(np.angle(np.exp(1j * (measured - _GRID[:, 0]))))
+        norms = np.linalg.norm(out, axis=1)
+        median = float(np.median(norms))
+        lo, hi = np.percentile(norms, [0.5, 99.5])
+        return {
+            "heading_error_worst_deg": float(np.max(np.abs(err))),
+            "heading_error_rms_deg": float(np.sqrt(np.mean(err ** 2))),
+            "norm_std_pct": float(100.0 * np.std(norms) / median),
+            "norm_half_range_pct": float(100.0 * (hi - lo) / 2.0 / median),
+        }
+
+    def report(self, reg23, reg44, reg47, generation):
+        """JSON-ready: the true parameters, the registers, and the error that remains with them."""
+        C_true, B_true = self.true_solution
+        C_eff, B_eff = effective(reg23, reg44, reg47, generation)
+        out = dict(self.world.describe())
+        out.update({
+            "true_solution": {"C": C_true.tolist(), "B": B_true.tolist()},
+            "registers": {"23": list(reg23), "44": list(reg44), "47": list(reg47)},
+            "effective": {"C": C_eff.tolist(), "B": B_eff.tolist()},
+        })
+        out.update(self.errors(C_eff, B_eff))
+        return out
+
