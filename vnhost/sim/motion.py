@@ -19,6 +19,7 @@ from ..errors import ConfigError
 from .world import matrix_from_quaternion, matrix_from_ypr, quaternion_from_matrix, rotation_vector
 
 NAMES = ("tumble", "axes", "planar", "hemisphere", "still")
+RAMP_SECONDS = 1.0
 
 
 def _smoothstep(x):
@@ -42,9 +43,15 @@ class Motion:
     def pose(self, tau):
         raise NotImplementedError
 
+    def _script_time(self, t):
+        """Seconds into the script: a person takes about a second to get up to speed."""
+        if self.start is None or t <= self.start:
+            return 0.0
+        s = t - self.start
+        return s - RAMP_SECONDS * (1.0 - math.exp(-s / RAMP_SECONDS))
+
     def _attitude(self, t):
-        tau = 0.0 if self.start is None else max(0.0, t - self.start)
-        R = self.pose(tau)
+        R = self.pose(self._script_time(t))
         if self.held:
             sway = 0.07 * np.array([math.sin(0.31 * t), math.sin(0.47 * t + 1.0), math.sin(0.23 * t + 2.0)])
             R = R @ rotation_vector(sway)

@@ -182,7 +182,16 @@ def from_mapping(values):
 
 
 def _checked(name, value):
-    return parse_value(name, str(value) if not isinstance(value, bool) else str(int(value)))
+    """A value given as a Python object (a number, a tuple, None) goes through the same parser."""
+    if isinstance(value, (tuple, list)):
+        text = ",".join(repr(float(v)) for v in value)
+    elif value is None:
+        text = "none"
+    elif isinstance(value, bool):
+        text = str(int(value))
+    else:
+        text = str(value)
+    return parse_value(name, text)
 
 
 def from_url(url):

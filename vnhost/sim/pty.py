@@ -62,7 +62,7 @@ class PtyServer:
             speed = termios.tcgetattr(self.slave)[5]
         except termios.error:
             return None
-        return _SPEEDS.get(speed)
+        return _SPEEDS.get(speed, 0)  # 0: a rate termios cannot name (a custom one), so not a match
 
     def _read(self):
         try:

@@ -73,6 +73,8 @@ class Serial:
         self._pump()
         self.sim.host_baud = self.baudrate
         self.sim.receive(bytes(data), self.vn_clock.now())
+        if self.vn_clock.virtual:  # on virtual time, sending takes its time on the wire
+            self.vn_clock.sleep(10.0 * len(data) / (self.baudrate or 115200))
         return len(data)
 
     def read(self, size=1):
