@@ -9,7 +9,8 @@ import pytest
 from simtools import Bench, messages, replies
 from vnhost.sim.motion import make_motion, write_motion_file
 from vnhost.sim.truth import Truth, compose
-from vnhost.sim.world import World, matrix_from_ypr
+from vnhost.geometry import matrix_from_ypr
+from vnhost.sim.world import World
 
 
 def onboard(motion, estimator="magnetometer", seconds=30, rate=5, seed=1, **options):

@@ -224,6 +224,184 @@ def _print_async(message, start, as_json):
     click.echo("{:9.3f} VN{} {}".format(t or 0.0, message.kind, " ".join(parts)))
 
 
+class Progress:
+    """Progress on stderr: one line rewritten in place at a terminal, else a line every few seconds."""
+
+    EVERY = 5.0
+
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self._last = None
+        self._width = 0
+
+    def show(self, elapsed, text):
+        if self.tty:
+            line = text.ljust(self._width)
+            self._width = len(text)
+            self.stream.write("\r" + line)
+            self.stream.flush()
+        elif self._last is None or elapsed - self._last >= self.EVERY:
+            self._last = elapsed
+            self.stream.write("vnhost: " + text + "\n")
+            self.stream.flush()
+
+    def done(self):
+        if self.tty and self._width:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _coverage_text(mags):
+    import numpy as np
+    from .solver.coverage import coverage
+    from .solver.ellipsoid import sphere_seed
+    X = np.asarray(mags, float)
+    centre = sphere_seed(X)[0] if len(X) >= 10 else X.mean(axis=0)
+    cov = coverage(X, centre)
+    return "bins {}/8, grid {:.0f} %".format(cov["bins_filled"], cov["grid_filled_pct"])
+
+
+@cli.command()
+@port_options
+@click.option("--seconds", type=click.FloatRange(min=1.0), required=True, help="How long to record.")
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False, writable=True), required=True,
+              help="Sample file to write (vnhost's CSV with # header lines).")
+def record(port, baud, seconds, output):
+    """Record raw samples (no user compensation) while the device is turned; registers restored after."""
+    from .record import record as take
+    from .solver.data import write_samples
+    progress = Progress()
+    with _open(port, baud) as device:
+        def show(elapsed, mags):
+            progress.show(elapsed, "recording {:.0f}/{:.0f} s, {} samples, {}".format(
+                elapsed, seconds, len(mags), _coverage_text(mags)))
+        try:
+            samples, header = take(device, seconds, show)
+        finally:
+            progress.done()
+    write_samples(output, samples, header)
+    click.echo("{} samples written to {}".format(len(samples), output))
+
+
+def _load(path):
+    from .solver.data import read_samples
+    return read_samples(path)
+
+
+@cli.command()
+@click.argument("path", metavar="FILE", type=click.Path(exists=True, dir_okay=False))
+@click.option("--model", type=click.Choice(["auto", "3", "6", "9", "12"]), default="auto", show_default=True,
+              help="3 offsets only, 6 diagonal, 9 symmetric, 12 aligned with gravity.")
+@click.option("--dip", type=click.FloatRange(-90, 90), default=None,
+              help="Dip angle (degrees) for the heading prediction, when the data has no accelerometer.")
+@click.option("--format", "fmt", type=click.Choice(["json", "vn100", "magneto", "px4", "ardupilot", "matlab"]),
+              default=None, help="Print the solution in another tool's convention.")
+@click.option("--json", "as_json", is_flag=True, help="The solution and its metrics as JSON on stdout.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True), default=None,
+              help="Write the solution (JSON) here, for vnhost verify --solution or vnhost apply.")
+def fit(path, model, dip, fmt, as_json, output):
+    """Solve hard and soft iron on the host from recorded samples (any units)."""
+    from .solver.fit import fit as solve
+    from .solver.formats import render
+    from .solver.metrics import verify
+    samples = _load(path)
+    if samples.skipped:
+        log.warning("%d unreadable or non-finite rows skipped", samples.skipped)
+    solution = solve(samples, model=model if model == "auto" else int(model), dip_deg=dip)
+    metrics = verify(samples, solution.C, solution.B)
+    data = solution.to_json()
+    data.update({"norm_std_pct": metrics["norm_std_pct"], "norm_half_range_pct": metrics["norm_half_range_pct"],
+                 "heading_error_bound_deg": metrics["heading_error_bound_deg"], "an012_pass": metrics["an012_pass"],
+                 "source_file": path})
+    if output:
+        with open(output, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+    for note in solution.notes:
+        log.warning("%s", note)
+    if as_json or fmt == "json":
+        click.echo(json.dumps(data, indent=2))
+    elif fmt:
+        try:
+            click.echo(render(solution.C, solution.B, solution.units, fmt))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+    else:
+        click.echo(_describe_solution(data))
+
+
+def _describe_solution(data):
+    rows = ["model {} ({}), {} samples used, {} removed".format(
+        data["model"], {3: "offsets only", 6: "diagonal", 9: "symmetric", 12: "aligned with gravity"}[data["model"]],
+        data["samples_used"], data["removed"]["samples"])]
+    rows.append("C = " + "\n    ".join("[" + "  ".join("%+.6f" % v for v in row) + "]" for row in data["C"]))
+    rows.append("B = [" + "  ".join("%+.6f" % v for v in data["B"]) + "] " + data["units"])
+    rows.append("field radius {:.6g} {}".format(data["radius"], data["units"]))
+    rows.append("norm spread after: {:.2f} % (1 sigma), {:.2f} % (half-range): AN012 {}".format(
+        data["norm_std_pct"], data["norm_half_range_pct"], "pass" if data["an012_pass"] else "fail"))
+    rows.append("predicted heading error: {:.2f} deg (2 sigma, worst attitude)".format(
+        data["predicted_heading_error_deg"]))
+    if data.get("alignment"):
+        a = data["alignment"]
+        if a["observable"]:
+            rows.append("aligned with gravity: rotation {:.2f} deg, dip {:.2f} deg, dip spread {:.2f} -> {:.2f} deg"
+                        .format(a["rotation_deg"], a["dip_deg_after"], a["dip_spread_deg_before"],
+                                a["dip_spread_deg_after"]))
+    return "\n".join(rows)
+
+
+def load_solution(path):
+    """C, B and units from a ``fit -o`` file (or a calibration report's ``solution``)."""
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise ConfigError("cannot read solution {}: {}".format(path, exc)) from None
+    if isinstance(data, dict) and isinstance(data.get("solution"), dict):
+        data = dict(data["solution"], units=data.get("units", "G"))
+    try:
+        import numpy as np
+        C = np.array(data["C"], float).reshape(3, 3)
+        B = np.array(data["B"], float).reshape(3)
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError("{} holds no solution (C as 3x3, B as 3 numbers)".format(path)) from None
+    if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
+        raise ConfigError("{}: the solution is not finite".format(path))
+    return C, B, data.get("units", "unknown")
+
+
+@cli.command()
+@click.argument("path", metavar="FILE", type=click.Path(exists=True, dir_okay=False))
+@click.option("--solution", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Apply this solution (a fit -o file) to the data first.")
+@click.option("--max-norm-variation", type=click.FloatRange(min=0.0, min_open=True), default=1.0,
+              show_default=True, help="AN012's limit on the norm's half-range, percent.")
+@click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
+def verify(path, solution, max_norm_variation, as_json):
+    """AN012's check on recorded data: norm spread, dip spread, heading bound. Exit 65 when it fails."""
+    from .solver.metrics import verify as measure
+    samples = _load(path)
+    C = B = None
+    if solution:
+        C, B, _ = load_solution(solution)
+    result = measure(samples, C, B, max_norm_variation)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        click.echo("samples: {}".format(result["samples"]))
+        click.echo("norm: median {:.6g}, spread {:.2f} % (1 sigma), {:.2f} % (half-range)".format(
+            result["norm_median"], result["norm_std_pct"], result["norm_half_range_pct"]))
+        if result["dip_deg"] is not None:
+            click.echo("dip: {:.2f} deg, spread {:.2f} deg".format(result["dip_deg"], result["dip_spread_deg"]))
+        click.echo("heading error bound: {:.2f} deg".format(result["heading_error_bound_deg"]))
+        click.echo("AN012 (norm varies < {} %): {}".format(max_norm_variation,
+                                                          "pass" if result["an012_pass"] else "fail"))
+    if not result["an012_pass"]:
+        raise RejectedError("the norm varies by {:.2f} % (half-range), more than {} %".format(
+            result["norm_half_range_pct"], max_norm_variation))
+
+
 def _sim_options(func):
     from .sim.options import OPTIONS
     for option in reversed(OPTIONS):

@@ -22,8 +22,8 @@ from .motion import make_motion
 from .options import from_mapping
 from .profiles import PROFILES
 from .truth import Truth
-from .world import (World, draw_hard_iron, draw_soft_iron, quaternion_from_matrix, rotation_vector,
-                    ypr_from_matrix)
+from ..geometry import quaternion_from_matrix, rotation_vector, ypr_from_matrix
+from .world import World, draw_hard_iron, draw_soft_iron
 
 INPUT_BUFFER = 256
 WNV_SECONDS = 0.5

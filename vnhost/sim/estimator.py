@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from .world import rotation_vector
+from ..geometry import rotation_vector
 
 TICK = 0.05                       # the estimator's own sample period, seconds
 FIT_INTERVAL = 0.5                # seconds between fits

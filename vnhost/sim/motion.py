@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from ..errors import ConfigError
-from .world import matrix_from_quaternion, matrix_from_ypr, quaternion_from_matrix, rotation_vector
+from ..geometry import matrix_from_quaternion, matrix_from_ypr, quaternion_from_matrix, rotation_vector
 
 NAMES = ("tumble", "axes", "planar", "hemisphere", "still")
 RAMP_SECONDS = 1.0

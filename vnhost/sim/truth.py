@@ -8,7 +8,7 @@ compensated norm. ``effective`` turns a register 23/44/47 state into that one co
 
 import numpy as np
 
-from .world import matrix_from_ypr
+from ..geometry import matrix_from_ypr
 
 
 def _attitudes():

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from ..geometry import rotation_vector
+
 GRAVITY = 9.80665
 
 
@@ -84,53 +86,3 @@ def draw_soft_iron(rng):
     stretch[0, 2] = stretch[2, 0] = off[1]
     stretch[1, 2] = stretch[2, 1] = off[2]
     return rotation_vector(rng.uniform(-0.06, 0.06, 3)) @ stretch
-
-
-def rotation_vector(v):
-    """The rotation matrix of rotation vector v (radians), by Rodrigues' formula."""
-    v = np.asarray(v, dtype=float)
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-15:
-        return np.eye(3)
-    k = v / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
-
-
-def ypr_from_matrix(R):
-    """Yaw, pitch, roll in degrees (3-2-1 Euler angles) of the body-to-NED rotation R."""
-    yaw = math.degrees(math.atan2(R[1, 0], R[0, 0]))
-    pitch = math.degrees(-math.asin(max(-1.0, min(1.0, R[2, 0]))))
-    roll = math.degrees(math.atan2(R[2, 1], R[2, 2]))
-    return yaw, pitch, roll
-
-
-def matrix_from_ypr(yaw, pitch, roll):
-    """Body-to-NED rotation from 3-2-1 Euler angles in radians."""
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cr, sr = math.cos(roll), math.sin(roll)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
-
-
-def quaternion_from_matrix(R):
-    """Unit quaternion (x, y, z, w), scalar last as the VN-100 prints it."""
-    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1])
-    return x, y, z, w
-
-
-def matrix_from_quaternion(q):
-    """Body-to-NED rotation from a quaternion (x, y, z, w)."""
-    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])

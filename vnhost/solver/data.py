@@ -1,0 +1,127 @@
+"""Magnetometer sample files: vnhost's own, Magneto's plain ``x y z``, and files with header lines.
+
+vnhost writes ``#`` comment lines (``# key: value``: firmware, serial number, units, what was done
+about the device's compensation), then a header row ``t,mx,my,mz[,ax,ay,az[,gx,gy,gz]]`` and one
+row per sample, in Gauss, m/s^2 and rad/s. The reader takes that, or any comma- or
+whitespace-separated file of 3 (x y z), 4 (t x y z), 6 (x y z ax ay az) or 7 columns, in any units,
+skipping header lines; rows that are not all numbers, or not all finite, are skipped and counted.
+"""
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..errors import RejectedError
+
+_SPLIT = re.compile(r"[,;\s]+")
+_NAMES = {"t": "t", "time": "t", "mx": "mx", "my": "my", "mz": "mz", "x": "mx", "y": "my", "z": "mz",
+          "ax": "ax", "ay": "ay", "az": "az", "gx": "gx", "gy": "gy", "gz": "gz"}
+
+
+@dataclass
+class Samples:
+    mag: np.ndarray                       # N x 3
+    t: Optional[np.ndarray] = None        # N seconds
+    accel: Optional[np.ndarray] = None    # N x 3, m/s^2
+    gyro: Optional[np.ndarray] = None     # N x 3, rad/s
+    units: str = "unknown"
+    meta: dict = field(default_factory=dict)
+    skipped: int = 0
+
+    def __len__(self):
+        return len(self.mag)
+
+    def subset(self, keep):
+        """The samples where the boolean mask ``keep`` is true."""
+        pick = (lambda a: None if a is None else a[keep])
+        return Samples(self.mag[keep], pick(self.t), pick(self.accel), pick(self.gyro), self.units,
+                       dict(self.meta), self.skipped)
+
+
+def _numbers(parts):
+    try:
+        return [float(p) for p in parts]
+    except ValueError:
+        return None
+
+
+def read_samples(path):
+    """Read a sample file. RejectedError when nothing in it is usable."""
+    try:
+        with open(path, "r", errors="replace") as f:
+            lines = f.read().splitlines()
+    except OSError as exc:
+        raise RejectedError("cannot read {}: {}".format(path, exc)) from None
+    return parse_samples(lines, source=path)
+
+
+def parse_samples(lines, source="input"):
+    meta, columns, rows, skipped, width = {}, None, [], 0, None
+    for line in lines:
+        text = line.strip()
+        if not text:
+            continue
+        if text.startswith("#"):
+            key, sep, value = text[1:].partition(":")
+            if sep:
+                meta[key.strip().lower()] = value.strip()
+            continue
+        parts = [p for p in _SPLIT.split(text) if p]
+        values = _numbers(parts)
+        if values is None:
+            names = [_NAMES.get(p.lower()) for p in parts]
+            if rows == [] and columns is None and all(names) and "mx" in names:
+                columns = names
+            elif rows:
+                skipped += 1
+            continue
+        if width is None:
+            width = len(values)
+        if len(values) != width or not all(math.isfinite(v) for v in values):
+            skipped += 1
+            continue
+        rows.append(values)
+    if not rows:
+        raise RejectedError("{}: no rows of numbers found".format(source))
+    data = np.array(rows, dtype=float)
+    if columns is None or len(columns) != width:
+        columns = {3: ["mx", "my", "mz"], 4: ["t", "mx", "my", "mz"], 6: ["mx", "my", "mz", "ax", "ay", "az"],
+                   7: ["t", "mx", "my", "mz", "ax", "ay", "az"],
+                   10: ["t", "mx", "my", "mz", "ax", "ay", "az", "gx", "gy", "gz"]}.get(width)
+        if columns is None:
+            raise RejectedError("{}: rows of {} numbers; expected 3 (x y z), 4 (t x y z), 6 or 7 "
+                                "(with ax ay az)".format(source, width))
+    index = {name: i for i, name in enumerate(columns)}
+
+    def group(names):
+        if all(n in index for n in names):
+            return data[:, [index[n] for n in names]]
+        return None
+    t = data[:, index["t"]] if "t" in index else None
+    units = meta.get("units", "unknown")
+    return Samples(group(["mx", "my", "mz"]), t, group(["ax", "ay", "az"]), group(["gx", "gy", "gz"]),
+                   units, meta, skipped)
+
+
+def write_samples(path, samples, header=None):
+    """Write vnhost's own format (see the module docstring); ``header`` adds ``# key: value`` lines."""
+    columns = ["t", "mx", "my", "mz"]
+    blocks = [samples.t if samples.t is not None else np.arange(len(samples), dtype=float), samples.mag]
+    if samples.accel is not None:
+        columns += ["ax", "ay", "az"]
+        blocks.append(samples.accel)
+        if samples.gyro is not None:
+            columns += ["gx", "gy", "gz"]
+            blocks.append(samples.gyro)
+    table = np.column_stack([b if b.ndim == 2 else b[:, None] for b in blocks])
+    with open(path, "w") as f:
+        f.write("# vnhost samples\n")
+        f.write("# units: {}\n".format(samples.units))
+        for key, value in (header or {}).items():
+            f.write("# {}: {}\n".format(key, value))
+        f.write(",".join(columns) + "\n")
+        for row in table:
+            f.write(",".join(("%.4f" if i == 0 else "%.7g") % v for i, v in enumerate(row)) + "\n")

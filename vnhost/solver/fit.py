@@ -1,0 +1,286 @@
+"""The host-side hard/soft-iron solution, m_comp = C (m - B), and how much to trust it.
+
+``fit(samples)`` runs:
+
+1. checks: enough samples, and that they move;
+2. a robust first fit (Huber reweighting), then removal of outlying samples and of time segments
+   whose residuals say the field was disturbed (a DC current switching, steel passing), reported;
+3. the model ladder: symmetric (9 parameters), diagonal (6), offsets only (3), each taken only if
+   the information in the data supports every parameter: the dilution of a parameter is its
+   standard deviation over what full-sphere data of the same size and noise would give (the
+   Cramer-Rao bound of calibration.md, section 2); MAX_DILUTION is the limit;
+4. with accelerometer data, the alignment with gravity (``align``), making C a full matrix (12);
+5. the gauge: det of the symmetric part of C is 1, so the compensated field keeps the data's own
+   radius (geometric mean of the ellipsoid's axes), in the data's units;
+6. the covariance of the parameters and the heading error it predicts at the dip angle.
+
+Nothing here returns a NaN or a degenerate matrix: unsupported fits raise RejectedError with a
+reason a person can act on; no usable data raises NotEnoughDataError.
+"""
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from ..errors import NotEnoughDataError, RejectedError
+from . import align as alignment
+from .coverage import AXES, coverage, directions, plane_axis
+from ..geometry import matrix_from_ypr
+from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit
+
+MIN_SAMPLES = 12                 # below this no model is worth fitting
+MAX_DILUTION = 10.0              # a parameter 10x less certain than full-sphere data would make it
+HUBER_K = 1.345                  # Huber's constant: 95 % efficiency on Gaussian noise
+OUTLIER_SIGMAS = 5.0             # a sample this many robust sigmas off the surface is removed
+SEGMENT_SECONDS = 1.0            # time segments judged as a whole for disturbances
+SEGMENT_SIGMAS = 3.0             # a segment whose median residual is this far off is removed
+DEFAULT_DIP_DEG = 60.0           # for the heading prediction when nothing measured the dip
+PREDICTION_SIGMAS = 2.0          # predicted heading error: 2 sigma at the worst attitude
+
+
+@dataclass
+class Solution:
+    C: np.ndarray
+    B: np.ndarray
+    radius: float
+    units: str
+    model: int
+    covariance: np.ndarray
+    parameters: tuple
+    noise: float
+    residual_rms: float
+    residual_max: float
+    samples_used: int
+    removed: dict
+    dilution: dict
+    predicted_heading_error_deg: float
+    dip_deg: Optional[float] = None
+    alignment: Optional[dict] = None
+    coverage: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+    def to_json(self):
+        return {
+            "C": self.C.tolist(), "B": self.B.tolist(), "radius": self.radius, "units": self.units,
+            "model": self.model,
+            "covariance": {"parameters": list(self.parameters), "matrix": self.covariance.tolist()},
+            "predicted_heading_error_deg": self.predicted_heading_error_deg,
+            "dip_deg": self.dip_deg, "noise": self.noise, "residual_rms": self.residual_rms,
+            "residual_max": self.residual_max, "samples_used": self.samples_used,
+            "removed": self.removed, "dilution": self.dilution, "alignment": self.alignment,
+            "coverage": self.coverage, "notes": self.notes,
+        }
+
+
+def _check_motion(X):
+    if len(X) < MIN_SAMPLES:
+        raise NotEnoughDataError("{} samples: at least {} are needed for a fit".format(len(X), MIN_SAMPLES))
+    spread = np.linalg.svd(X - X.mean(axis=0), compute_uv=False) / math.sqrt(len(X))
+    size = max(float(np.max(np.abs(X))), 1e-300)
+    if spread[0] <= 1e-9 * size:
+        raise NotEnoughDataError("the samples do not change: the device did not move")
+    if spread[1] <= 1e-3 * spread[0]:
+        raise RejectedError("the samples lie on a line: the field only changed strength, not direction "
+                            "(the device did not turn)")
+
+
+def _robust_sigma(r):
+    return 1.4826 * float(np.median(np.abs(r - np.median(r)))) or float(np.std(r)) or 1e-300
+
+
+def _reject(samples, X, b0, W0, R0):
+    """Huber-reweighted fit, then the samples and segments to remove. Returns (keep mask, removed)."""
+    weights = np.ones(len(X))
+    b, W = b0, W0
+    for _ in range(4):
+        b, W, r, _, _, _ = geometric_fit(9, X, b, W, R0, weights)
+        s = _robust_sigma(r)
+        a = np.abs(r) / (HUBER_K * s)
+        weights = np.where(a <= 1, 1.0, 1.0 / np.maximum(a, 1e-300))
+    keep = np.abs(r) <= OUTLIER_SIGMAS * s
+    outliers = int(np.sum(~keep))
+    segments = []
+    if samples.t is not None and len(samples.t) == len(X):
+        t = samples.t
+        start = float(t.min())
+        index = np.floor((t - start) / SEGMENT_SECONDS).astype(int)
+        for seg in np.unique(index):
+            mask = index == seg
+            if np.sum(mask) >= 3 and abs(float(np.median(r[mask]))) > SEGMENT_SIGMAS * s:
+                keep &= ~mask
+                segments.append([float(t[mask].min()), float(t[mask].max())])
+    removed = {"outliers": outliers, "segments": segments, "samples": int(np.sum(~keep))}
+    return keep, removed, b, W
+
+
+def _ideal(name, R0):
+    if name.startswith("B_"):
+        return math.sqrt(3.0)
+    if name == "scale":
+        return 1.0 / R0
+    k, l = name[2], name[3]
+    return (math.sqrt(6.0) if k == l else math.sqrt(3.75)) / R0
+
+
+def _dilution(names, J, R0):
+    N = len(J)
+    try:
+        cov_unit = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return {n: math.inf for n in names}, None
+    diag = np.diag(cov_unit)
+    out = {}
+    for name, v in zip(names, diag):
+        out[name] = math.sqrt(max(v, 0.0) * N) / _ideal(name, R0) if np.isfinite(v) else math.inf
+    return out, cov_unit
+
+
+def _why(model, dilution, U):
+    """A sentence for a person: which parameters the data cannot support, and what to do."""
+    weak = sorted((d, n) for n, d in dilution.items() if not d <= MAX_DILUTION)
+    names = ", ".join(n for _, n in weak[::-1][:3])
+    axis = plane_axis(U)
+    if axis is not None:
+        k = int(np.argmax(np.abs(axis)))
+        others = [AXES[i] for i in range(3) if i != k]
+        return ("planar motion: the field direction stayed in one plane (the device turned about its {0} "
+                "axis only), so the hard and soft iron along {0} are not observable; rotate about {1} and {2} "
+                "as well".format(AXES[k], *others))
+    cov = coverage(U, np.zeros(3))
+    return ("the samples cover {:.0f} % of the sphere, too little for model {} ({} not observable); "
+            "{}".format(cov["grid_filled_pct"], model, names, cov["suggestion"]))
+
+
+def fit(samples, model="auto", dip_deg=None):
+    """The Solution for ``samples`` (a ``Samples``). ``model``: "auto", 3, 6, 9 or 12."""
+    X = np.asarray(samples.mag, dtype=float)
+    _check_motion(X)
+    b0, W0, R0 = algebraic_seed(X)
+    keep, removed, b1, W1 = _reject(samples, X, b0, W0, R0)
+    if np.sum(keep) < MIN_SAMPLES:
+        raise RejectedError("the field was disturbed in most of the recording ({} of {} samples removed): "
+                            "record again away from steel and switching currents".format(removed["samples"], len(X)))
+    data = samples.subset(keep)
+    X = data.mag
+    wanted = [9, 6, 3] if model in ("auto", 12, "12") else [int(model)]
+    refusals = []
+    chosen = None
+    U = directions(X, b1)
+    for m in wanted:
+        W_start = W1 if m == 9 else (np.diag(np.diag(W1)) if m == 6 else np.cbrt(abs(np.linalg.det(W1))) * np.eye(3))
+        b, W, r, J, _, _ = geometric_fit(m, X, b1, W_start, R0)
+        if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))) or np.linalg.det(W) <= 0:
+            refusals.append((m, "the fit did not converge to an ellipsoid"))
+            continue
+        dil, cov_unit = _dilution(PARAMETERS[m], J, R0)
+        if cov_unit is None or not all(d <= MAX_DILUTION for d in dil.values()):
+            refusals.append((m, _why(m, dil, U)))
+            continue
+        chosen = (m, b, W, r, J, dil, cov_unit)
+        break
+    if chosen is None:
+        raise RejectedError("no model is supported by this data: " + refusals[-1][1] if len(wanted) > 1
+                            else "model {} is not supported by this data: {}".format(wanted[0], refusals[0][1]))
+    m, b, W, r, J, dil, cov_unit = chosen
+    notes = ["model {} refused: {}".format(mm, why) for mm, why in refusals]
+    dof = max(len(X) - J.shape[1], 1)
+    noise = float(math.sqrt(float(r @ r) / dof))
+    cov = cov_unit * noise ** 2
+    names = PARAMETERS[m]
+    det = float(np.linalg.det(W))
+    C = W / np.cbrt(det)
+    radius = R0 / np.cbrt(det)
+    result_model = m
+    aligned = None
+    dip = dip_deg
+    if data.accel is not None:
+        aligned = alignment.align(C, b, data)
+        dip = aligned["dip_deg_after"] if dip is None else dip
+        if model in ("auto", 12, "12") and m == 9 and aligned["observable"]:
+            C = np.array(aligned["rotation"]) @ C
+            result_model = 12
+            cov = _block(cov, np.array(aligned["covariance"]))
+            names = tuple(names) + ("rot_x", "rot_y", "rot_z")
+        elif aligned and not aligned["observable"]:
+            notes.append(aligned["reason"])
+        if model in (12, "12") and result_model != 12:
+            raise RejectedError("model 12 is not supported: " + (aligned["reason"] if m == 9 else
+                                                                 "the symmetric fit (9) is not supported"))
+    elif model in (12, "12"):
+        raise RejectedError("model 12 needs accelerometer columns (ax ay az) in the data")
+    else:
+        notes.append("no accelerometer data: the rotation between the magnetometer and the vertical is unknown, "
+                     "so heading may be off even when the norm is perfect")
+    prediction_dip = DEFAULT_DIP_DEG if dip is None else dip
+    predicted = predicted_heading_error(names, cov, W, R0, prediction_dip)
+    return Solution(
+        C=C, B=b, radius=float(radius), units=samples.units, model=result_model, covariance=cov,
+        parameters=tuple(names), noise=noise, residual_rms=float(np.sqrt(np.mean(r * r))),
+        residual_max=float(np.max(np.abs(r))), samples_used=int(len(X)), removed=removed,
+        dilution={k: float(v) for k, v in dil.items()}, predicted_heading_error_deg=predicted,
+        dip_deg=None if dip is None else float(dip), alignment=_public(aligned), coverage=coverage(X, b),
+        notes=notes)
+
+
+def _public(aligned):
+    if aligned is None:
+        return None
+    return {k: v for k, v in aligned.items() if k != "covariance"}
+
+
+def _block(a, b):
+    out = np.zeros((a.shape[0] + b.shape[0],) * 2)
+    out[:a.shape[0], :a.shape[0]] = a
+    out[a.shape[0]:, a.shape[0]:] = b
+    return out
+
+
+def _attitude_grid():
+    out = []
+    for yaw in np.radians(np.arange(0, 360, 30.0)):
+        for pitch in np.radians(np.arange(-60, 61, 30.0)):
+            for roll in np.radians(np.arange(-180, 180, 45.0)):
+                out.append((matrix_from_ypr(yaw, pitch, roll), matrix_from_ypr(0.0, pitch, roll)))
+    return out
+
+
+_GRID = None
+
+
+def predicted_heading_error(names, cov, W, R0, dip_deg):
+    """PREDICTION_SIGMAS times the heading error's standard deviation, at the worst attitude of a grid."""
+    global _GRID
+    if _GRID is None:
+        _GRID = _attitude_grid()
+    I = math.radians(dip_deg)
+    f = np.array([math.cos(I), 0.0, math.sin(I)])
+    Winv = np.linalg.inv(W)
+    worst = 0.0
+    for R, T in _GRID:
+        m = R0 * (R.T @ f)
+        y = Winv @ m
+        cols = []
+        for name in names:
+            if name.startswith("B_"):
+                cols.append(-W[:, "xyz".index(name[2])])
+            elif name == "scale":
+                cols.append(y)
+            elif name.startswith("C_"):
+                k, l = "xyz".index(name[2]), "xyz".index(name[3])
+                e = np.zeros(3)
+                e[k] += y[l]
+                if k != l:
+                    e[l] += y[k]
+                cols.append(e)
+            else:  # rot_k: m -> m + theta x m
+                axis = np.zeros(3)
+                axis[int("xyz".index(name[4]))] = 1.0
+                cols.append(np.cross(axis, m))
+        dm = np.column_stack(cols)
+        l = T @ m
+        h = l[0] ** 2 + l[1] ** 2
+        g = (l[1] * T[0] - l[0] * T[1]) / h @ dm
+        worst = max(worst, float(g @ cov @ g))
+    return math.degrees(PREDICTION_SIGMAS * math.sqrt(worst))

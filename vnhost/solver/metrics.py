@@ -1,0 +1,58 @@
+"""Verification metrics for any data, as it is or after a solution: AN012's norm test and more.
+
+- the norm's 1-sigma spread and its half-range between the 0.5 and 99.5 percentiles, both in
+  percent of the median norm;
+- with accelerometer data, the dip angle between the field and the vertical, and its spread: the
+  norm cannot see a rotation error, the dip can;
+- the heading error bound those imply (calibration.md, section 3): a residual hard iron of e*R
+  makes a norm ripple of +-e and up to e / cos(dip) radians of heading error;
+- AN012's verdict: the norm varies by less than MAX_NORM_VARIATION_PCT (as a half-range).
+"""
+
+import math
+
+import numpy as np
+
+from .align import dip_angles, gravity_directions
+
+MAX_NORM_VARIATION_PCT = 1.0     # AN012: "varying by less than 1 %"
+DEFAULT_DIP_DEG = 60.0
+
+
+def compensate(X, C, B):
+    return (np.asarray(X, float) - np.asarray(B, float)) @ np.asarray(C, float).T
+
+
+def heading_error_bound_deg(half_range_pct, dip_deg):
+    """Worst heading error a norm half-range of ``half_range_pct`` allows at ``dip_deg``."""
+    cos = max(math.cos(math.radians(dip_deg)), 1e-3)
+    return math.degrees(half_range_pct / 100.0 / cos)
+
+
+def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT):
+    """The metrics of the module docstring for ``samples`` (after m -> C (m - B) when given)."""
+    X = np.asarray(samples.mag, float)
+    if C is not None:
+        X = compensate(X, C, B)
+    norms = np.linalg.norm(X, axis=1)
+    median = float(np.median(norms))
+    lo, hi = np.percentile(norms, [0.5, 99.5])
+    out = {
+        "samples": int(len(X)),
+        "norm_median": median,
+        "norm_std_pct": float(100.0 * np.std(norms) / median),
+        "norm_half_range_pct": float(100.0 * (hi - lo) / 2.0 / median),
+        "dip_deg": None, "dip_spread_deg": None,
+    }
+    dip_for_bound = DEFAULT_DIP_DEG
+    if samples.accel is not None:
+        down, keep = gravity_directions(samples)
+        if np.sum(keep) >= 3:
+            dips = dip_angles(np.eye(3), np.zeros(3), X[keep], down[keep])
+            out["dip_deg"] = float(np.median(dips))
+            out["dip_spread_deg"] = float(np.std(dips))
+            dip_for_bound = abs(out["dip_deg"])
+    out["heading_error_bound_deg"] = heading_error_bound_deg(out["norm_half_range_pct"], dip_for_bound)
+    out["max_norm_variation_pct"] = max_norm_variation
+    out["an012_pass"] = bool(out["norm_half_range_pct"] < max_norm_variation)
+    return out
