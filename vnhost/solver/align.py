@@ -42,9 +42,10 @@ def _filtered_down(t, accel, gyro, reverse=False):
     order = range(len(t) - 1, -1, -1) if reverse else range(len(t))
     raw = -accel / np.linalg.norm(accel, axis=1)[:, None]
     out = np.empty_like(raw)
+    gap = 5 * float(np.median(np.abs(np.diff(t))))
     down, previous = None, None
     for i in order:
-        if down is None:
+        if down is None or abs(t[i] - t[previous]) > gap:  # start again after a gap in the data
             down = raw[i].copy()
         else:
             dt = t[i] - t[previous]
@@ -60,7 +61,7 @@ def _filtered_down(t, accel, gyro, reverse=False):
 
 def gravity_directions(samples):
     """The downward direction in the sensor frame for each sample, or None where it is not known."""
-    if samples.gyro is not None and samples.t is not None and len(samples.t) > 1 and \
+    if samples.gyro is not None and samples.t is not None and len(samples.t) > 2 and \
             np.all(np.diff(samples.t) > 0):
         forward = _filtered_down(samples.t, samples.accel, samples.gyro)
         backward = _filtered_down(samples.t, samples.accel, samples.gyro, reverse=True)

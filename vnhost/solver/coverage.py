@@ -83,11 +83,17 @@ def advice(U, missing):
             "axis until that axis points along the field (north and down)".format(sign, AXES[k], *others))
 
 
-def plane_axis(U, threshold=0.05):
-    """The sensor axis the directions never leave the plane of (planar motion), or None."""
+PLANAR_SPREAD = 0.06             # std of the directions along the ring's axis: a few degrees of tilt
+
+
+def plane_axis(U):
+    """The axis of the ring the directions lie on (planar motion: a cone about it), or None.
+
+    A ring has almost no spread along its axis and a wide one around it; a cap spreads along its
+    axis too."""
     if len(U) < 3:
         return None
-    w, V = np.linalg.eigh(np.cov(U.T))  # directions on a ring: no spread along its axis
-    if w[0] < threshold * w[2] and w[1] > 0.3 * w[2]:
+    w, V = np.linalg.eigh(np.cov(U.T))
+    if w[0] < PLANAR_SPREAD ** 2 and w[1] > 0.3 * w[2]:
         return V[:, 0]
     return None

@@ -50,38 +50,45 @@ def parameters(model, W):
     return np.concatenate([diag, [(W[k, l] + W[l, k]) / 2 for k, l in _OFF]])
 
 
-def residuals_and_jacobian(model, X, b, w, R0):
+def _residuals(model, X, b, w, R0):
     W = matrix(model, w)
     Y = X - b
     Z = Y @ W.T
-    n = np.linalg.norm(Z, axis=1)
-    n = np.where(n > 0, n, 1e-300)
-    U = Z / n[:, None]
-    r = n - R0
-    cols = [-(U @ W)]
+    n = np.sqrt(np.einsum("ij,ij->i", Z, Z))
+    return n - R0, (W, Y, Z, n)
+
+
+def _jacobian(model, parts):
+    W, Y, Z, n = parts
+    U = Z / np.where(n > 0, n, 1e-300)[:, None]
+    J = np.empty((len(Y), len(PARAMETERS[model])))
+    J[:, :3] = -(U @ W)
     if model == 3:
-        cols.append(np.sum(U * Y, axis=1)[:, None])
+        J[:, 3] = np.einsum("ij,ij->i", U, Y)
     else:
-        cols.append(U * Y)  # d/dW_kk = u_k y_k
+        J[:, 3:6] = U * Y  # d/dW_kk = u_k y_k
         if model == 9:
-            cols.append(np.column_stack([U[:, k] * Y[:, l] + U[:, l] * Y[:, k] for k, l in _OFF]))
-    return r, np.hstack(cols)
+            for i, (k, l) in enumerate(_OFF):
+                J[:, 6 + i] = U[:, k] * Y[:, l] + U[:, l] * Y[:, k]
+    return J
+
+
+def residuals_and_jacobian(model, X, b, w, R0):
+    r, parts = _residuals(model, X, b, w, R0)
+    return r, _jacobian(model, parts)
 
 
 def geometric_fit(model, X, b0, W0, R0, weights=None):
     """Levenberg-Marquardt from (b0, W0). Returns (b, W, residuals, J, iterations, converged)."""
     p = np.concatenate([b0, parameters(model, W0)])
     sw = None if weights is None else np.sqrt(weights)
-
-    def evaluate(p):
-        r, J = residuals_and_jacobian(model, X, p[:3], p[3:], R0)
-        if sw is not None:
-            return r, J, r * sw, J * sw[:, None]
-        return r, J, r, J
-    r, J, rw, Jw = evaluate(p)
+    r, parts = _residuals(model, X, p[:3], p[3:], R0)
+    J = _jacobian(model, parts)
+    rw, Jw = (r, J) if sw is None else (r * sw, J * sw[:, None])
     cost = float(rw @ rw)
     lam = 1e-3
     converged = False
+    iteration = 0
     for iteration in range(1, MAX_ITERATIONS + 1):
         A = Jw.T @ Jw
         g = Jw.T @ rw
@@ -91,11 +98,14 @@ def geometric_fit(model, X, b0, W0, R0, weights=None):
         except np.linalg.LinAlgError:
             break
         candidate = p + step
-        r2, J2, rw2, Jw2 = evaluate(candidate)
+        r2, parts2 = _residuals(model, X, candidate[:3], candidate[3:], R0)
+        rw2 = r2 if sw is None else r2 * sw
         cost2 = float(rw2 @ rw2)
         if np.isfinite(cost2) and cost2 <= cost:
             improvement = cost - cost2
-            p, r, J, rw, Jw, cost = candidate, r2, J2, rw2, Jw2, cost2
+            p, r, cost = candidate, r2, cost2
+            J = _jacobian(model, parts2)
+            rw, Jw = (r, J) if sw is None else (rw2, J * sw[:, None])
             lam = max(lam / 10, 1e-12)
             if improvement <= TOLERANCE * max(cost, 1e-300) or np.max(np.abs(step)) < 1e-13:
                 converged = True

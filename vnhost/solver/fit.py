@@ -28,11 +28,15 @@ from ..errors import NotEnoughDataError, RejectedError
 from . import align as alignment
 from .coverage import AXES, coverage, directions, plane_axis
 from ..geometry import matrix_from_ypr
-from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit
+from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit, parameters, residuals_and_jacobian
 
 MIN_SAMPLES = 12                 # below this no model is worth fitting
 MAX_DILUTION = 10.0              # a parameter 10x less certain than full-sphere data would make it
+MAX_MISFIT = 1.5                 # a reduced model whose residuals are this much above the symmetric
+                                 # fit's leaves soft iron in: its offsets would be biased
 HUBER_K = 1.345                  # Huber's constant: 95 % efficiency on Gaussian noise
+ROBUST_ROUNDS = 4                # Huber reweighting rounds
+ROBUST_SUBSET = 10000            # samples the early rounds look at, in a large recording
 OUTLIER_SIGMAS = 5.0             # a sample this many robust sigmas off the surface is removed
 SEGMENT_SECONDS = 1.0            # time segments judged as a whole for disturbances
 SEGMENT_SIGMAS = 3.0             # a segment whose median residual is this far off is removed
@@ -92,13 +96,17 @@ def _robust_sigma(r):
 
 def _reject(samples, X, b0, W0, R0):
     """Huber-reweighted fit, then the samples and segments to remove. Returns (keep mask, removed)."""
-    weights = np.ones(len(X))
     b, W = b0, W0
-    for _ in range(4):
-        b, W, r, _, _, _ = geometric_fit(9, X, b, W, R0, weights)
+    # the first rounds on an evenly spaced subset of a large recording, the last on all of it
+    step = max(1, len(X) // ROBUST_SUBSET)
+    for round_ in range(ROBUST_ROUNDS):
+        Xr = X if round_ == ROBUST_ROUNDS - 1 else X[::step]
+        r = residuals_and_jacobian(9, Xr, b, parameters(9, W), R0)[0]
         s = _robust_sigma(r)
         a = np.abs(r) / (HUBER_K * s)
         weights = np.where(a <= 1, 1.0, 1.0 / np.maximum(a, 1e-300))
+        b, W, r, _, _, _ = geometric_fit(9, Xr, b, W, R0, weights)
+    s = _robust_sigma(r)
     keep = np.abs(r) <= OUTLIER_SIGMAS * s
     outliers = int(np.sum(~keep))
     segments = []
@@ -137,10 +145,8 @@ def _dilution(names, J, R0):
     return out, cov_unit
 
 
-def _why(model, dilution, U):
+def _why(model, dilution, U, misfit=None):
     """A sentence for a person: which parameters the data cannot support, and what to do."""
-    weak = sorted((d, n) for n, d in dilution.items() if not d <= MAX_DILUTION)
-    names = ", ".join(n for _, n in weak[::-1][:3])
     axis = plane_axis(U)
     if axis is not None:
         k = int(np.argmax(np.abs(axis)))
@@ -149,8 +155,15 @@ def _why(model, dilution, U):
                 "axis only), so the hard and soft iron along {0} are not observable; rotate about {1} and {2} "
                 "as well".format(AXES[k], *others))
     cov = coverage(U, np.zeros(3))
-    return ("the samples cover {:.0f} % of the sphere, too little for model {} ({} not observable); "
-            "{}".format(cov["grid_filled_pct"], model, names, cov["suggestion"]))
+    if misfit is not None:
+        what = ("model {} leaves residuals {:.1f} times the symmetric fit's (soft iron it cannot remove), "
+                "and the samples cover {:.0f} % of the sphere, too little to fit the soft iron".format(
+                    model, misfit, cov["grid_filled_pct"]))
+    else:
+        weak = sorted((d, n) for n, d in dilution.items() if not d <= MAX_DILUTION)
+        what = "the samples cover {:.0f} % of the sphere, too little for model {} ({} not observable)".format(
+            cov["grid_filled_pct"], model, ", ".join(n for _, n in weak[::-1][:3]))
+    return what + "; " + cov["suggestion"]
 
 
 def fit(samples, model="auto", dip_deg=None):
@@ -159,6 +172,8 @@ def fit(samples, model="auto", dip_deg=None):
     _check_motion(X)
     b0, W0, R0 = algebraic_seed(X)
     keep, removed, b1, W1 = _reject(samples, X, b0, W0, R0)
+    if np.linalg.norm(b1 - b0) > R0 or not 0.2 < np.linalg.det(W1) < 5:
+        b1, W1 = b0, W0  # the symmetric fit wandered off along a direction the data cannot see
     if np.sum(keep) < MIN_SAMPLES:
         raise RejectedError("the field was disturbed in most of the recording ({} of {} samples removed): "
                             "record again away from steel and switching currents".format(removed["samples"], len(X)))
@@ -168,11 +183,18 @@ def fit(samples, model="auto", dip_deg=None):
     refusals = []
     chosen = None
     U = directions(X, b1)
+    full_rms = None
     for m in wanted:
         W_start = W1 if m == 9 else (np.diag(np.diag(W1)) if m == 6 else np.cbrt(abs(np.linalg.det(W1))) * np.eye(3))
         b, W, r, J, _, _ = geometric_fit(m, X, b1, W_start, R0)
         if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))) or np.linalg.det(W) <= 0:
             refusals.append((m, "the fit did not converge to an ellipsoid"))
+            continue
+        rms = float(np.sqrt(np.mean(r * r)))
+        if m == 9:
+            full_rms = rms
+        elif full_rms is not None and rms > MAX_MISFIT * full_rms:
+            refusals.append((m, _why(m, {}, U, misfit=rms / full_rms)))
             continue
         dil, cov_unit = _dilution(PARAMETERS[m], J, R0)
         if cov_unit is None or not all(d <= MAX_DILUTION for d in dil.values()):
