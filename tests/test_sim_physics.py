@@ -8,7 +8,8 @@ import pytest
 
 from simtools import Bench, messages, replies
 from vnhost.sim.motion import make_motion, write_motion_file
-from vnhost.sim.truth import Truth, compose
+from vnhost.geometry import compose
+from vnhost.sim.truth import Truth
 from vnhost.geometry import matrix_from_ypr
 from vnhost.sim.world import World
 

@@ -351,7 +351,9 @@ class Device:
         cls = type(value)
         if not cls.writable:
             raise ConfigError("register {} ({}) is read-only".format(cls.id, cls.title))
-        packet = self.transact("WRG", [cls.id] + value.encode())
+        fields = value.encode()
+        value = cls.decode(fields)  # what is compared is what was sent, as the device will read it
+        packet = self.transact("WRG", [cls.id] + fields)
         echoed = cls.decode(packet.fields[1:])
         skip = self._unreadable_fields(value)
         self._compare(value, echoed, packet.fields[1:], "echo", skip)

@@ -57,3 +57,12 @@ def matrix_from_quaternion(q):
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
+
+
+def compose(C23, B23, C47, B47):
+    """Register 47 applied after register 23, as one map of the raw field: (C47 C23, B23 + C23^-1 B47).
+
+    Both are m_comp = C (m - B); this is the spec's rule for writing an on-board solution found
+    behind a non-identity register 23 back into register 23."""
+    C23, C47 = np.asarray(C23, float), np.asarray(C47, float)
+    return C47 @ C23, np.asarray(B23, float) + np.linalg.solve(C23, np.asarray(B47, float))

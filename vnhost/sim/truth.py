@@ -8,7 +8,7 @@ compensated norm. ``effective`` turns a register 23/44/47 state into that one co
 
 import numpy as np
 
-from ..geometry import matrix_from_ypr
+from ..geometry import compose, matrix_from_ypr
 
 
 def _attitudes():
@@ -22,12 +22,6 @@ def _attitudes():
 _GRID = _attitudes()
 _ROTATIONS = np.array([matrix_from_ypr(*a) for a in _GRID])
 _TILTS = np.array([matrix_from_ypr(0.0, p, r) for _, p, r in _GRID])
-
-
-def compose(C23, B23, C47, B47):
-    """Register 47 applied after register 23, as one map of the raw field: (C47 C23, B23 + C23^-1 B47)."""
-    C23, C47 = np.asarray(C23, float), np.asarray(C47, float)
-    return C47 @ C23, np.asarray(B23, float) + np.linalg.solve(C23, np.asarray(B47, float))
 
 
 def effective(reg23, reg44, reg47, generation):

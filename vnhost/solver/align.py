@@ -23,7 +23,7 @@ from ..geometry import rotation_vector
 
 QUASI_STATIC_ACCEL = 0.03        # fraction of g: |a| this close to g counts as still enough
 QUASI_STATIC_RATE = 1.0          # rad/s, where the gyro was recorded
-FILTER_SECONDS = 4.0             # how slowly the accelerometer corrects the gyro-carried vertical
+FILTER_SECONDS = 8.0             # how slowly the accelerometer corrects the gyro-carried vertical
 MIN_SAMPLES = 20
 MIN_CONDITIONING = 1e-2          # smallest over largest eigenvalue of the rotation's information
 ITERATIONS = 20
@@ -63,9 +63,13 @@ def gravity_directions(samples):
     """The downward direction in the sensor frame for each sample, or None where it is not known."""
     if samples.gyro is not None and samples.t is not None and len(samples.t) > 2 and \
             np.all(np.diff(samples.t) > 0):
-        forward = _filtered_down(samples.t, samples.accel, samples.gyro)
-        backward = _filtered_down(samples.t, samples.accel, samples.gyro, reverse=True)
-        down = forward + backward
+        t = samples.t
+        forward = _filtered_down(t, samples.accel, samples.gyro)
+        backward = _filtered_down(t, samples.accel, samples.gyro, reverse=True)
+        # each pass is trusted as far as it has settled: the forward one late, the backward one early
+        w_forward = 1.0 - np.exp(-(t - t[0]) / FILTER_SECONDS) + 1e-6
+        w_backward = 1.0 - np.exp(-(t[-1] - t) / FILTER_SECONDS) + 1e-6
+        down = forward * w_forward[:, None] + backward * w_backward[:, None]
         return down / np.linalg.norm(down, axis=1)[:, None], quasi_static(samples)
     return -samples.accel / np.linalg.norm(samples.accel, axis=1)[:, None], quasi_static(samples)
 

@@ -125,3 +125,26 @@ def write_samples(path, samples, header=None):
         f.write(",".join(columns) + "\n")
         for row in table:
             f.write(",".join(("%.4f" if i == 0 else "%.7g") % v for i, v in enumerate(row)) + "\n")
+
+
+def spread_times(t):
+    """Receive times made strictly increasing: lines read in one chunk share a time, so each run of
+    equal times is spread evenly back to the time before it (the line rate is steady)."""
+    t = np.asarray(t, dtype=float).copy()
+    if len(t) < 2:
+        return t
+    i = 0
+    while i < len(t):
+        j = i
+        while j + 1 < len(t) and t[j + 1] <= t[i]:
+            j += 1
+        if j > i:
+            start = t[i - 1] if i > 0 else t[i] - (j - i + 1) * _typical_step(t)
+            t[i:j + 1] = start + (t[i] - start) * np.arange(1, j - i + 2) / (j - i + 1)
+        i = j + 1
+    return t
+
+
+def _typical_step(t):
+    steps = np.diff(np.unique(t))
+    return float(np.median(steps)) / 2 if len(steps) else 0.025

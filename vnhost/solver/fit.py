@@ -306,3 +306,28 @@ def predicted_heading_error(names, cov, W, R0, dip_deg):
         g = (l[1] * T[0] - l[0] * T[1]) / h @ dm
         worst = max(worst, float(g @ cov @ g))
     return math.degrees(PREDICTION_SIGMAS * math.sqrt(worst))
+
+
+def planar_offsets(samples, C0, B0):
+    """Offsets only, in the plane of planar motion: the part of the hard iron such data can see.
+
+    Keeps the soft iron C0 and the out-of-plane part of B0 (what register 23 held); the in-plane
+    offset comes from a circle fitted to the samples projected on the plane. Returns (C, B)."""
+    C0, B0 = np.asarray(C0, float), np.asarray(B0, float)
+    Y = (np.asarray(samples.mag, float) - B0) @ C0.T
+    if len(Y) < MIN_SAMPLES:
+        raise NotEnoughDataError("{} samples: too few for an offsets-only fit".format(len(Y)))
+    axis = plane_axis(directions(Y, Y.mean(axis=0)))
+    if axis is None:
+        w, V = np.linalg.eigh(np.cov(Y.T))
+        axis = V[:, 0]
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    P = np.column_stack([Y @ e1, Y @ e2])
+    A = np.column_stack([2 * P, np.ones(len(P))])
+    sol, *_ = np.linalg.lstsq(A, np.sum(P * P, axis=1), rcond=None)
+    d = sol[0] * e1 + sol[1] * e2
+    if not np.all(np.isfinite(d)):
+        raise RejectedError("the samples do not trace a circle: no offsets can be fitted")
+    return C0, B0 + np.linalg.solve(C0, d)

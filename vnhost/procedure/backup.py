@@ -1,0 +1,114 @@
+"""Backups of the registers a calibration touches, and how to put them back.
+
+A backup is a JSON file written atomically (temporary file, fsync, rename) under a name that never
+overwrites an earlier one. It holds registers 23, 44, 47, 6, 7 and 30 as wire numbers, and the
+device's identity. ``restore_plan`` says what to write to get the backed-up output back: register
+47 is read-only and a reset clears it, so where the device's output used its on-board solution
+(HSIOutput = use on-board) and register 47 no longer holds what it did, the backed-up register 47 is
+folded into register 23 (C23' = C47 C23, B23' = B23 + C23^-1 B47) and HSIOutput set to register 23
+only: the same output, said so in the plan.
+"""
+
+import json
+import os
+import time
+
+from ..errors import ConfigError
+from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+                         CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation,
+                         register_class)
+
+#: What a calibration backs up, in the order a restore writes it back (47 is read-only: kept to fold).
+BACKED_UP = (MagCompensation, MagCalControl, AsyncDataOutputType, AsyncDataOutputFrequency,
+             CommunicationProtocolControl, CalculatedMagCal)
+FORMAT = 1
+
+
+def backup_data(info, registers, port=None):
+    """The JSON of a backup: ``registers`` maps register class -> value."""
+    return {
+        "vnhost_backup": FORMAT, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "port": port,
+        "model": info.model, "firmware": info.firmware, "serial_number": info.serial_number,
+        "generation": info.generation,
+        "registers": {str(cls.id): value.flat() for cls, value in registers.items()},
+        "restore": "vnhost restore THIS_FILE --port PORT",
+    }
+
+
+def write_backup(directory, data):
+    """Write ``data`` atomically to a new file in ``directory``; returns its path."""
+    os.makedirs(directory, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    base = "vnhost-backup-{}-{}".format(data.get("serial_number") or "unknown", stamp)
+    for n in range(1000):
+        path = os.path.join(directory, base + ("" if n == 0 else "-%d" % n) + ".json")
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        try:
+            dirfd = os.open(directory, os.O_RDONLY)
+            try:
+                os.fsync(dirfd)
+            finally:
+                os.close(dirfd)
+        except OSError:
+            pass
+        return path
+    raise ConfigError("cannot find a free backup file name in {}".format(directory))
+
+
+def read_backup(path):
+    """The registers of a backup file as typed values: {class: value}, and the file's JSON."""
+    try:
+        with open(path) as f:
+            data = json.load(f)
+        registers = {}
+        for key, flat in data["registers"].items():
+            cls = register_class(key)
+            registers[cls] = cls.decode([repr(v) if isinstance(v, float) else str(v) for v in flat])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError("{} is not a vnhost backup: {}".format(path, exc)) from None
+    return registers, data
+
+
+def fold(reg23, reg47):
+    """Register 47 applied after register 23, as one register 23 value."""
+    from ..geometry import compose
+    C, B = compose(reg23.C, reg23.B, reg47.C, reg47.B)
+    return MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
+
+
+def same(a, b, tolerance=1e-5):
+    """Two register values equal within what a device prints (float32 and 6 decimals)."""
+    fa, fb = a.flat(), b.flat()
+    return len(fa) == len(fb) and all(abs(x - y) <= tolerance * max(1.0, abs(x)) for x, y in zip(fa, fb))
+
+
+def restore_plan(saved, generation, current47=None):
+    """The register values to write, in order, and a note when register 47 is folded into 23.
+
+    ``saved`` maps classes to backed-up values; ``current47`` is register 47 now (None: unknown,
+    which is taken as changed)."""
+    reg23 = saved[MagCompensation]
+    reg44 = saved[MagCalControl]
+    note = None
+    if reg44.output(generation) is HsiOutput.ONBOARD:
+        reg47 = saved.get(CalculatedMagCal)
+        if reg47 is not None and (current47 is None or not same(current47, reg47)):
+            reg23 = fold(reg23, reg47)
+            reg44 = reg44.replace(generation, output=HsiOutput.REGISTER_23)
+            note = ("register 47 cannot be written back: the backed-up on-board solution was folded into "
+                    "register 23 and HSIOutput set to register 23 only, which gives the same output")
+    plan = [reg23, reg44]
+    plan += [saved[cls] for cls in (AsyncDataOutputType, AsyncDataOutputFrequency, CommunicationProtocolControl)
+             if cls in saved]
+    return plan, note

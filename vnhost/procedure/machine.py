@@ -1,0 +1,680 @@
+"""The calibration procedure (AN012, made safe) as a pure state machine: no I/O, no sleeps, no prompts.
+
+The machine is stepped with the time and what arrived, and answers with the next action:
+
+- ``Read(cls)`` / ``Write(value)`` / ``Persist()``: a register operation for the runner to carry out;
+  step with ``reply=`` the value (or the exception it raised);
+- ``Listen(seconds)``: collect asynchronous messages for up to that long; step with ``samples=``;
+- ``Prompt(key, text)``: ask the operator; step with ``answer=`` ("enter", "yes", "no" or None when
+  nobody is there);
+- ``SaveBackup(data)``: write the backup file; step with ``reply=`` its path;
+- ``Done(report)``: finished; the report says how.
+
+Phases, in order: identify, backup, check (stream and field plausible), prepare (HSIOutput to
+register 23 only), reset (HSIMode 2, then RUN, read back), collect (until the data say enough or
+the time is up), stop (HSIMode 0), solve (read register 47, fit on the host, validate, choose),
+apply (register 23 composed with what was there; HSIOutput register 23 only), verify (fresh data:
+norm and dip spread), persist (WNV, after asking for stillness), then the report. Any failure after
+the backup goes through rollback, which writes the backup back (or its folded equivalent). Every
+transition goes through ``_enter``; the first failure's reason is kept; progress never reaches 100
+before the result is verified and applied.
+"""
+
+import math
+from collections import namedtuple
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError, NoDeviceError, NotEnoughDataError, PortError, RejectedError, VnhostError
+from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+                         CommunicationProtocolControl, FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
+                         MagCompensation, ModelNumber, SerialNumber)
+from ..geometry import compose, matrix_from_ypr
+from .backup import BACKED_UP, backup_data, restore_plan
+
+# ---- acceptance limits, with their physical meaning ---------------------------------------------
+MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
+MAX_FIELD_G = 3.0             # raw field above this: a magnet next to it, or saturation
+MIN_RADIUS_G = 0.1            # compensated field radius: Earth's is 0.22-0.67 G, less inside a vehicle
+MAX_RADIUS_G = 1.0
+MAX_CONDITION = 4.0           # soft iron stretching one axis 4x more than another is not soft iron
+MAX_HARD_IRON_G = 3.0
+MAX_SOFT_IRON_DEVIATION = 0.6  # |C - I| entries (det-1 gauge) beyond this are not a plausible soft iron
+CHECK_SECONDS = 2.0           # stream check before anything is written
+MIN_COLLECT_SECONDS = 8.0     # never judge coverage on less
+TARGET_PREDICTED_DEG = 0.3    # collection may stop once the host fit predicts this (2 sigma, worst case)
+REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
+REG47_STABLE_SECONDS = 4.0    # ...over this long
+FIT_EVERY_SECONDS = 2.0       # host fit cadence while collecting
+QUICK_FIT_SAMPLES = 1200      # at most this many samples in a fit while collecting
+VERIFY_SECONDS = 12.0         # fresh data for verification
+MIN_VERIFY_GRID_PCT = 15.0    # verification needs the device to move through this much of the sphere
+ROTATION_TOLERANCE_DEG = 0.2  # a gravity rotation smaller than this is not worth composing
+DEFAULT_MAX_DIP_SPREAD_DEG = 0.5
+DEFAULT_TIMEOUT_S = 120.0
+STILL_RATE = 0.2              # rad/s: held still enough for WNV
+STILL_WAIT_SECONDS = 5.0
+
+PHASES = ("identify", "backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply",
+          "verify", "persist", "rollback", "done")
+PROGRESS = {"identify": 1, "backup": 3, "check": 5, "prepare": 7, "reset": 9, "collect": 10, "stop": 60,
+            "solve": 62, "apply": 70, "verify": 75, "persist": 95, "rollback": 0, "done": 100}
+
+Read = namedtuple("Read", "cls")
+Write = namedtuple("Write", "value verify")
+Persist = namedtuple("Persist", "")
+Listen = namedtuple("Listen", "seconds")
+Prompt = namedtuple("Prompt", "key text")
+SaveBackup = namedtuple("SaveBackup", "data")
+Done = namedtuple("Done", "report")
+
+
+@dataclass
+class Options:
+    source: str = "auto"                  # onboard | host | auto
+    timeout: float = DEFAULT_TIMEOUT_S    # maximum collection seconds
+    max_norm_variation: float = 1.0       # percent, half-range (AN012)
+    max_dip_spread: float = DEFAULT_MAX_DIP_SPREAD_DEG
+    converge_rate: int = 5
+    persist: bool = True
+    dry_run: bool = False
+    allow_offsets_only: bool = False
+    interactive: bool = False
+    confirm: bool = False                 # ask before persisting
+
+
+class Failure(Exception):
+    """A failure with a stable reason code, an exit-code class and a sentence."""
+
+    def __init__(self, reason, message, kind=RejectedError):
+        super().__init__(message)
+        self.reason, self.message, self.kind = reason, message, kind
+
+
+class Calibration:
+    """One run of the procedure. Call ``start(now)``, then ``step(now, ...)`` with each result."""
+
+    def __init__(self, options=None, port=None):
+        self.options = options or Options()
+        self.port = port
+        self.phase = None
+        self.progress = 0
+        self.phase_seconds = {}
+        self._phase_started = None
+        self.failure = None
+        self.info = None
+        self.generation = None
+        self.saved = {}
+        self.backup_path = None
+        self.written = False          # anything written to the device yet
+        self.reset_done = False
+        self.applied = False
+        self.persisted = False
+        self.samples = []             # (t, mag, accel, gyro) during collection
+        self.reg47_history = []       # (t, flat values)
+        self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
+        self.predicted = math.inf
+        self.host = None              # solver Solution in the frame after register 23
+        self.onboard_raw = None
+        self.host_raw = None
+        self.solution = None          # (C, B) written to register 23, raw frame
+        self.source = None
+        self.source_reason = None
+        self.verification = None
+        self.notes = []
+        self._queue = []
+        self._in_run = False
+        self._after = None
+        self._collect_start = None
+        self._last_fit = -math.inf
+        self._still_since = None
+        self._abort_requested = None
+        self.events = []              # (phase, text) for a front end to show
+
+    # ---- the one transition function ---------------------------------------------------------
+
+    def _enter(self, phase, now):
+        if self.phase is not None and self._phase_started is not None:
+            self.phase_seconds[self.phase] = self.phase_seconds.get(self.phase, 0.0) + now - self._phase_started
+        self.phase = phase
+        self._phase_started = now
+        if phase == "done":
+            self.progress = 100 if self._passed() else min(self.progress, 99)
+        elif phase != "rollback":
+            self.progress = max(self.progress, PROGRESS[phase])
+        self.events.append((phase, "phase " + phase))
+
+    def _passed(self):
+        return self.failure is None and (self.applied or self.options.dry_run) and self._abort_requested is None
+
+    # ---- public API --------------------------------------------------------------------------
+
+    def start(self, now):
+        self._enter("identify", now)
+        return self._run([Read(ModelNumber), Read(FirmwareVersion), Read(SerialNumber)], self._identified, now)
+
+    def abort(self, now, reason="interrupted", message="interrupted", kind=None):
+        """Stop at once (a signal, Ctrl-C): roll back whatever was written. Returns the next action,
+        or None while a rollback is already under way (it goes on: a second signal changes nothing)."""
+        from ..errors import Interrupted
+        if self.phase in ("rollback", "done"):
+            return None
+        self._abort_requested = reason
+        if self.failure is None:
+            self.failure = Failure(reason, message, kind or Interrupted)
+        return self._fail_now(now)
+
+    def step(self, now, reply=None, samples=None, answer=None):
+        if self.phase == "done":
+            return Done(self.report())
+        if isinstance(reply, BaseException) and not isinstance(reply, VnhostError):
+            raise reply
+        if isinstance(reply, VnhostError) and self.phase != "rollback":
+            return self._device_failed(now, reply)
+        if self._in_run:
+            return self._next(now, reply)
+        handler, self._after = self._after, None
+        try:
+            return handler(now, reply=reply, samples=samples, answer=answer)
+        except Failure as failure:
+            return self._fail(now, failure)
+
+    # ---- sequencing --------------------------------------------------------------------------
+
+    def _run(self, actions, then, now):
+        """Do ``actions`` in turn (register operations), collect their replies, then call ``then``."""
+        self._queue = list(actions)
+        self._replies = []
+        self._then = then
+        self._in_run = True
+        return self._next(now, None, first=True)
+
+    def _next(self, now, reply, first=False):
+        if not first:
+            self._replies.append(reply)
+        if self._queue:
+            action = self._queue.pop(0)
+            self._after = None
+            return action
+        then, replies = self._then, self._replies
+        self._in_run = False
+        try:
+            return then(now, replies)
+        except Failure as failure:
+            return self._fail(now, failure)
+
+    def _wait(self, action, handler):
+        self._after = handler
+        return action
+
+    # ---- phases ------------------------------------------------------------------------------
+
+    def _identified(self, now, replies):
+        from ..device import DeviceInfo
+        from ..registers import firmware_generation
+        model, firmware, serial = replies
+        self.generation = firmware_generation(firmware.version)
+        self.info = DeviceInfo(model.model, None, serial.serial_number, firmware.version, self.generation)
+        self._enter("backup", now)
+        return self._run([Read(cls) for cls in BACKED_UP], self._backed_up, now)
+
+    def _backed_up(self, now, replies):
+        self.saved = dict(zip(BACKED_UP, replies))
+        if self.options.dry_run:
+            return self._check(now)
+        return self._wait(SaveBackup(backup_data(self.info, self.saved, self.port)), self._backup_saved)
+
+    def _backup_saved(self, now, reply, **_):
+        self.backup_path = reply
+        return self._check(now)
+
+    def _check(self, now):
+        self._enter("check", now)
+        ador = self.saved[AsyncDataOutputType].ador
+        rate = self.saved[AsyncDataOutputFrequency].rate
+        actions = []
+        if ador not in (8, 13, 14, 19):
+            actions.append(Write(AsyncDataOutputType(14, self.saved[AsyncDataOutputType].port), True))
+        if rate == 0:
+            actions.append(Write(AsyncDataOutputFrequency(40, self.saved[AsyncDataOutputFrequency].port), True))
+        if actions and self.options.dry_run:
+            raise Failure("no_stream", "the asynchronous output carries no magnetometer and accelerometer "
+                                       "(register 6 = {}); a dry run changes nothing".format(ador))
+        if actions:
+            self.written = True
+            return self._run(actions, lambda now, _r: self._wait(Listen(CHECK_SECONDS), self._checked), now)
+        return self._wait(Listen(CHECK_SECONDS), self._checked)
+
+    def _checked(self, now, samples=None, **_):
+        mags = [m.values["mag"] for m in samples or [] if "mag" in m.values]
+        if len(mags) < 3:
+            raise Failure("no_stream", "no asynchronous magnetometer output arrived in {:.0f} s".format(CHECK_SECONDS),
+                          NoDeviceError)
+        norms = np.linalg.norm(np.array(mags), axis=1)
+        # the output may carry register 23 (and 47): judge the raw field behind it
+        field = float(np.median(norms))
+        if not MIN_FIELD_G <= field <= MAX_FIELD_G:
+            raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is 0.22-0.67 G (is the sensor "
+                                               "next to a magnet or steel, or not a magnetometer in Gauss?)".format(field))
+        if self.options.dry_run:
+            return self._start_collect(now)
+        if self.options.interactive:
+            return self._wait(Prompt("start", "Make sure the device is in a magnetically clean environment "
+                                              "(several feet from re-bar, desks, chairs, structural steel) and "
+                                              "ready to be rotated, then press Enter."), self._prepare)
+        return self._prepare(now)
+
+    def _prepare(self, now, answer=None, **_):
+        self._enter("prepare", now)
+        control = self.saved[MagCalControl]
+        wanted = control.replace(self.generation, output=HsiOutput.REGISTER_23)
+        self.written = True
+        return self._run([Write(wanted, True)], self._prepared, now)
+
+    def _prepared(self, now, replies):
+        self._enter("reset", now)
+        reset = MagCalControl.build(HsiMode.RESET, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
+        run = MagCalControl.build(HsiMode.RUN, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
+        self.reset_done = True
+        return self._run([Write(reset, True), Write(run, True)], self._reset, now)
+
+    def _reset(self, now, replies):
+        if replies[-1].mode(self.generation) is not HsiMode.RUN:
+            raise Failure("estimator_not_running", "register 44 did not read back HSIMode RUN after the reset")
+        return self._start_collect(now)
+
+    def _start_collect(self, now):
+        self._enter("collect", now)
+        self._collect_start = now
+        self.events.append(("collect", "rotate"))
+        return self._wait(Listen(1.0), self._collected)
+
+    def _collected(self, now, samples=None, answer=None, **_):
+        self._take(samples)
+        elapsed = now - self._collect_start
+        if now - self._last_fit >= FIT_EVERY_SECONDS and len(self.samples) >= 30:
+            self._last_fit = now
+            self._quick_fit()
+        if answer == "enter" or elapsed >= self.options.timeout or self._enough(now, elapsed):
+            if answer == "enter":
+                self.notes.append("collection ended early by the operator after {:.0f} s".format(elapsed))
+            elif elapsed >= self.options.timeout:
+                self.notes.append("collection ended at the time limit ({:.0f} s)".format(self.options.timeout))
+            return self._stop(now)
+        self.progress = max(self.progress, int(PROGRESS["collect"] + 45 * min(1.0, self._completeness(elapsed))))
+        if self.options.dry_run:
+            return self._wait(Listen(1.0), self._collected)
+        return self._run([Read(CalculatedMagCal)], self._reg47_read, now)
+
+    def _reg47_read(self, now, replies):
+        self.reg47_history.append((now, replies[0].flat()))
+        return self._wait(Listen(1.0), self._collected)
+
+    def _take(self, messages):
+        for m in messages or []:
+            v = m.values
+            if "mag" not in v:
+                continue
+            self.samples.append((m.time if m.time is not None else 0.0, v["mag"], v.get("accel"), v.get("gyro")))
+
+    def _arrays(self):
+        from ..solver.data import Samples, spread_times
+        t = spread_times([s[0] for s in self.samples])
+        mag = np.array([s[1] for s in self.samples], float)
+        accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None
+        gyro = np.array([s[3] for s in self.samples], float) if all(s[3] is not None for s in self.samples) else None
+        if t.size and np.any(np.diff(t) <= 0):
+            t = None
+        return Samples(mag, t, accel, gyro, units="G")
+
+    def _quick_fit(self, final=False):
+        from ..solver.coverage import coverage
+        from ..solver.ellipsoid import sphere_seed
+        from ..solver.fit import fit
+        data = self._arrays()
+        step = 1 if final else max(1, len(data) // QUICK_FIT_SAMPLES)
+        if step > 1:  # while collecting, an evenly spaced subset keeps each fit quick
+            data = data.subset(np.arange(len(data)) % step == 0)
+        try:
+            self.host = fit(data)
+            self.predicted = self.host.predicted_heading_error_deg
+            centre = self.host.B
+        except VnhostError as exc:
+            self.host, self.predicted = None, math.inf
+            self._host_refusal = exc
+            centre = sphere_seed(data.mag)[0]
+        self.coverage = coverage(data.mag, centre)
+        self.events.append(("collect", "coverage"))
+
+    def _reg47_stable(self, now):
+        recent = [v for t, v in self.reg47_history if t >= now - REG47_STABLE_SECONDS]
+        if len(recent) < 3 or self.reg47_history[0][0] > now - REG47_STABLE_SECONDS:
+            return False
+        spread = np.ptp(np.array(recent), axis=0)
+        return bool(np.all(spread < REG47_TOLERANCE)) and not np.allclose(recent[-1], [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0])
+
+    def _completeness(self, elapsed):
+        bins = self.coverage.get("bins_filled", 0) / 8.0
+        accuracy = min(1.0, TARGET_PREDICTED_DEG / self.predicted) if self.predicted > 0 else 1.0
+        return min(bins, accuracy, elapsed / MIN_COLLECT_SECONDS)
+
+    def _enough(self, now, elapsed):
+        """The completion rule: all 8 bins, and the data say enough for the solution to be written.
+
+        The host solution is enough once its predicted heading error meets the target; the on-board
+        one once register 47 has stopped changing (writing it earlier would write a moving target)."""
+        if elapsed < MIN_COLLECT_SECONDS or self.coverage.get("bins_filled", 0) < 8:
+            return False
+        if self.options.dry_run or self.options.source == "host":
+            return self.predicted <= TARGET_PREDICTED_DEG
+        return self._reg47_stable(now)
+
+    def _stop(self, now):
+        self._quick_fit(final=True)
+        if self.options.dry_run:
+            return self._solve(now, None)
+        self._enter("stop", now)
+        stop = MagCalControl.build(HsiMode.OFF, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
+        return self._run([Write(stop, True), Read(CalculatedMagCal)], lambda now, r: self._solve(now, r[1]), now)
+
+    # ---- solve: validate and choose -----------------------------------------------------------
+
+    def _frame_raw(self, C, B):
+        """A solution for the field after register 23, as one for the raw field (composed)."""
+        reg23 = self.saved[MagCompensation]
+        return compose(np.array(reg23.C), np.array(reg23.B), np.asarray(C), np.asarray(B))
+
+    def _solve(self, now, reg47):
+        from ..solver.align import align
+        self._enter("solve", now)
+        data = self._arrays()
+        raw_data = self._raw_samples(data)
+        host_error = None
+        if self.host is None:
+            host_error = getattr(self, "_host_refusal", None) or RejectedError("not enough data for a host fit")
+        else:
+            self.host_raw = self._frame_raw(self.host.C, self.host.B)
+        onboard_error = None
+        if reg47 is not None:
+            self.onboard_raw = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
+            onboard_error = self._invalid(self.onboard_raw, raw_data)
+        choice = self.options.source
+        if host_error is not None and "planar" in str(host_error):
+            if self.options.allow_offsets_only:
+                return self._offsets_only(now, raw_data)
+            raise Failure("planar_motion", str(host_error))
+        if choice == "host" or (choice == "auto" and (reg47 is None or onboard_error)):
+            if host_error is not None:
+                raise Failure("host_fit_refused", str(host_error))
+            problem = self._invalid(self.host_raw, raw_data)
+            if problem:
+                raise Failure("host_invalid", "the host solution fails validation: " + problem)
+            self.solution, self.source = self.host_raw, "host"
+            self.source_reason = ("asked for" if choice == "host" else
+                                  "the on-board solution failed validation: {}".format(onboard_error) if onboard_error
+                                  else "dry run: no on-board solution")
+        else:
+            if onboard_error:
+                raise Failure("onboard_invalid", "the on-board solution fails validation: " + onboard_error)
+            C, B = self.onboard_raw
+            self.source, self.source_reason = "onboard", "asked for" if choice == "onboard" else \
+                "the on-board solution passed validation"
+            if choice == "auto" and raw_data.accel is not None:
+                aligned = align(C, B, raw_data)
+                if aligned["observable"] and aligned["rotation_deg"] > ROTATION_TOLERANCE_DEG:
+                    C = np.array(aligned["rotation"]) @ C
+                    self.source = "onboard+gravity"
+                    self.source_reason = ("the on-board solution passed validation; the host's alignment with "
+                                          "gravity found a rotation of {:.2f} deg it left in, composed onto it"
+                                          .format(aligned["rotation_deg"]))
+            self.solution = (C, B)
+        if self.host_raw is not None and self.onboard_raw is not None:
+            self.notes.append("on-board and host solutions differ by up to {:.2f} deg of heading".format(
+                heading_difference(self.onboard_raw, self.host_raw)))
+        if self.options.dry_run:
+            self.verification = self._metrics(raw_data, *self.solution)
+            self.verification["predicted"] = True
+            self._enter("done", now)
+            return Done(self.report())
+        return self._apply(now)
+
+    def _raw_samples(self, data):
+        """Samples of the field after register 23 taken back to the raw field."""
+        reg23 = self.saved[MagCompensation]
+        C23, B23 = np.array(reg23.C), np.array(reg23.B)
+        if self.options.dry_run and self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
+            self.notes.append("dry run: the output carried the on-board solution; it was undone with register 47 "
+                              "as read at the start")
+            reg47 = self.saved[CalculatedMagCal]
+            C23, B23 = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
+        from ..solver.data import Samples
+        raw = data.mag @ np.linalg.inv(C23).T + B23
+        return Samples(raw, data.t, data.accel, data.gyro, units="G")
+
+    def _invalid(self, solution, raw_data):
+        """None when a raw-frame solution is acceptable, else the reason."""
+        C, B = (np.asarray(x, float) for x in solution)
+        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
+            return "not finite"
+        det = np.linalg.det(C)
+        if not det > 0:
+            return "the matrix is singular or mirrors the field"
+        cond = np.linalg.cond(C)
+        if cond > MAX_CONDITION:
+            return "the matrix is ill conditioned ({:.1f})".format(cond)
+        unit = C / np.cbrt(det)
+        if np.abs(unit - np.eye(3)).max() > MAX_SOFT_IRON_DEVIATION:
+            return "the soft iron is implausible (entries far from identity)"
+        if np.linalg.norm(B) > MAX_HARD_IRON_G:
+            return "the hard iron is implausible ({:.2f} G)".format(np.linalg.norm(B))
+        radius = float(np.median(np.linalg.norm((raw_data.mag - B) @ C.T, axis=1)))
+        if not MIN_RADIUS_G <= radius <= MAX_RADIUS_G:
+            return "the compensated field radius {:.3f} G is implausible".format(radius)
+        return None
+
+    def _offsets_only(self, now, raw_data):
+        from ..solver.fit import planar_offsets
+        reg23 = self.saved[MagCompensation]
+        C, B = planar_offsets(raw_data, np.array(reg23.C), np.array(reg23.B))
+        self.solution, self.source = (C, B), "host-offsets"
+        self.source_reason = "planar motion: offsets only in the plane of motion, as asked (--allow-offsets-only)"
+        self.notes.append("planar motion: only the hard iron in the plane of motion was calibrated; the soft iron "
+                          "and the vertical offset are as they were")
+        self._offsets = True
+        return self._apply(now)
+
+    # ---- apply, verify, persist -------------------------------------------------------------
+
+    def _apply(self, now):
+        self._enter("apply", now)
+        C, B = self.solution
+        value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
+        output = MagCalControl.build(HsiMode.OFF, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
+        self.written = True
+        return self._run([Write(value, True), Write(output, True)], self._applied, now)
+
+    def _applied(self, now, replies):
+        self.applied = True
+        self._enter("verify", now)
+        self.samples = []
+        return self._wait(Listen(VERIFY_SECONDS), self._verified)
+
+    def _metrics(self, data, C=None, B=None):
+        from ..solver.coverage import coverage
+        from ..solver.metrics import verify
+        m = verify(data, C, B, self.options.max_norm_variation)
+        X = data.mag if C is None else (data.mag - B) @ np.asarray(C).T
+        grid = coverage(X, np.zeros(3))["grid_filled_pct"]
+        dip_ok = m["dip_spread_deg"] is None or m["dip_spread_deg"] < self.options.max_dip_spread
+        norm_ok = m["norm_half_range_pct"] < self.options.max_norm_variation
+        return {"norm_std_pct": m["norm_std_pct"], "norm_half_range_pct": m["norm_half_range_pct"],
+                "samples": m["samples"], "dip_deg": m["dip_deg"], "dip_spread_deg": m["dip_spread_deg"],
+                "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid,
+                "passed": bool(norm_ok and dip_ok and grid >= MIN_VERIFY_GRID_PCT)}
+
+    def _verified(self, now, samples=None, **_):
+        self._take(samples)
+        if len(self.samples) < 20:
+            raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
+        self.verification = self._metrics(self._arrays())
+        v = self.verification
+        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT:
+            raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
+                                                    "sphere): keep turning it".format(v["grid_filled_pct"]),
+                          NotEnoughDataError)
+        if not v["passed"]:
+            words = []
+            if v["norm_half_range_pct"] >= self.options.max_norm_variation:
+                words.append("the norm varies by {:.2f} % (limit {} %)".format(v["norm_half_range_pct"],
+                                                                             self.options.max_norm_variation))
+            if v["dip_spread_deg"] is not None and v["dip_spread_deg"] >= self.options.max_dip_spread:
+                words.append("the dip angle spreads by {:.2f} deg (limit {} deg)".format(
+                    v["dip_spread_deg"], self.options.max_dip_spread))
+            raise Failure("verification_failed", "verification failed: " + " and ".join(words) +
+                          "; is there steel nearby?")
+        if not self.options.persist:
+            self._enter("done", now)
+            return Done(self.report())
+        self._enter("persist", now)
+        self.progress = max(self.progress, PROGRESS["persist"])
+        if self.options.confirm:
+            return self._wait(Prompt("persist", "Hold the device still, then press Enter to save the calibration "
+                                                "to flash (WNV), or type n to keep it only until the next reset."),
+                              self._confirmed)
+        self._still_since = now
+        return self._wait(Listen(1.0), self._still)
+
+    def _confirmed(self, now, answer=None, **_):
+        if answer in ("no", "n"):
+            self.notes.append("not written to flash, as asked: the calibration lasts until the next reset")
+            self._enter("done", now)
+            return Done(self.report())
+        return self._run([Persist()], self._persisted, now)
+
+    def _still(self, now, samples=None, **_):
+        rates = [np.linalg.norm(m.values["gyro"]) for m in samples or [] if "gyro" in m.values]
+        if rates and max(rates) > STILL_RATE and now - self._still_since < STILL_WAIT_SECONDS:
+            self.events.append(("persist", "hold still"))
+            return self._wait(Listen(1.0), self._still)
+        if rates and max(rates) > STILL_RATE:
+            self.notes.append("the device was still moving when the settings were written to flash")
+        return self._run([Persist()], self._persisted, now)
+
+    def _persisted(self, now, replies):
+        self.persisted = True
+        self._enter("done", now)
+        return Done(self.report())
+
+    # ---- failure and rollback ---------------------------------------------------------------
+
+    def _device_failed(self, now, exc):
+        if isinstance(exc, (PortError, NoDeviceError)):
+            reason = "device_lost"
+        elif isinstance(exc, ConfigError):
+            reason = "backup_failed"
+        else:
+            reason = "protocol_error"
+        return self._fail(now, Failure(reason, str(exc), type(exc)))
+
+    def _fail(self, now, failure):
+        if self.failure is None:
+            self.failure = failure
+        return self._fail_now(now)
+
+    def _fail_now(self, now):
+        self._queue = []
+        self._in_run = False
+        if not self.written or self.phase in ("rollback", "done") or self.persisted:
+            self._enter("done", now)
+            return Done(self.report())
+        if self.failure.reason == "device_lost":
+            self.notes.append("the device was lost: its registers could not be restored; run "
+                              "`vnhost restore {}` once it is back".format(self.backup_path))
+            self._enter("done", now)
+            return Done(self.report())
+        self._enter("rollback", now)
+        self.applied = False
+        current47 = None if self.reset_done else self.saved.get(CalculatedMagCal)
+        plan, note = restore_plan(self.saved, self.generation, current47)
+        if note:
+            self.notes.append(note)
+        self._rollback = list(plan)
+        self._rollback_errors = []
+        return self._rollback_next(now)
+
+    def _rollback_next(self, now):
+        if not self._rollback:
+            if self._rollback_errors:
+                self.notes.append("rollback incomplete ({}); run `vnhost restore {}`".format(
+                    "; ".join(self._rollback_errors), self.backup_path))
+            else:
+                self.restored = True
+            self._enter("done", now)
+            return Done(self.report())
+        value = self._rollback.pop(0)
+        self._after = self._rolled_back
+        return Write(value, True)
+
+    def _rolled_back(self, now, reply=None, **_):
+        if isinstance(reply, VnhostError):
+            self._rollback_errors.append(str(reply))
+            if isinstance(reply, (PortError, NoDeviceError)):
+                self._rollback = []
+        return self._rollback_next(now)
+
+    # ---- report ------------------------------------------------------------------------------
+
+    def report(self):
+        def solution(pair):
+            if pair is None:
+                return None
+            C, B = pair
+            return {"C": np.asarray(C).tolist(), "B": np.asarray(B).tolist()}
+        passed = self._passed()
+        f = self.failure
+        if passed:
+            status, reason, message = "passed", None, (
+                "dry run: the host fit predicts {:.2f} deg; nothing was written".format(self.predicted)
+                if self.options.dry_run else "calibrated: the norm varies by {:.2f} % (half-range){}".format(
+                    self.verification["norm_half_range_pct"], ", written to flash" if self.persisted else
+                    ", not written to flash"))
+        else:
+            status = "aborted" if self._abort_requested else "failed"
+            reason, message = (f.reason, f.message) if f else ("unknown", "stopped")
+        return {
+            "status": status, "reason": reason, "message": message,
+            "firmware": self.info.firmware if self.info else None,
+            "serial_number": self.info.serial_number if self.info else None,
+            "source": self.source, "source_reason": self.source_reason,
+            "solution": solution(self.solution) if self.applied or (passed and self.options.dry_run) else None,
+            "onboard_solution": solution(self.onboard_raw), "host_solution": solution(self.host_raw),
+            "host_model": self.host.model if self.host is not None else None,
+            "predicted_heading_error_deg": self.predicted if math.isfinite(self.predicted) else None,
+            "verification": self.verification,
+            "coverage": {"bins_filled": self.coverage.get("bins_filled", 0),
+                         "grid_filled_pct": self.coverage.get("grid_filled_pct", 0.0)},
+            "applied": bool(self.applied and passed), "persisted": self.persisted, "dry_run": self.options.dry_run,
+            "restored": bool(getattr(self, "restored", False)), "backup": self.backup_path,
+            "phase_seconds": {k: round(v, 3) for k, v in self.phase_seconds.items()},
+            "notes": list(self.notes),
+        }
+
+
+def heading_difference(a, b, dip_deg=60.0):
+    """Worst heading difference (degrees) between two raw-frame solutions over a grid of attitudes."""
+    Ca, Ba = (np.asarray(x, float) for x in a)
+    Cb, Bb = (np.asarray(x, float) for x in b)
+    I = math.radians(dip_deg)
+    f = np.array([math.cos(I), 0.0, math.sin(I)])
+    worst = 0.0
+    for yaw in np.radians(np.arange(0, 360, 30.0)):
+        for pitch in np.radians(np.arange(-60, 61, 30.0)):
+            for roll in np.radians(np.arange(-180, 180, 45.0)):
+                R = matrix_from_ypr(yaw, pitch, roll)
+                T = matrix_from_ypr(0.0, pitch, roll)
+                raw = np.linalg.solve(Cb, R.T @ f) + Bb      # the field as b says it is
+                la, lb = T @ (Ca @ (raw - Ba)), T @ (R.T @ f)
+                d = math.atan2(-la[1], la[0]) - math.atan2(-lb[1], lb[0])
+                worst = max(worst, abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))))
+    return worst

@@ -1,0 +1,139 @@
+"""Drives the pure ``Calibration`` machine with a real (or simulated) ``Device``.
+
+The runner does what the machine asks: register operations through the device, listening to the
+asynchronous output, prompts through a front end, the backup file. Signals only set a flag, which
+is checked between operations, so a register write is never cut in half; the first SIGINT or
+SIGTERM turns into the machine's rollback, later ones are ignored until the rollback is done.
+
+``calibrate(device, options)`` is the blocking convenience; a host controller that has its own loop
+uses ``Calibration`` directly (see its docstring) and does these few things itself.
+"""
+
+import logging
+import os
+import signal
+
+from ..errors import ConfigError, VnhostError
+from .backup import write_backup
+from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
+
+log = logging.getLogger(__name__)
+
+
+def default_backup_dir():
+    base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
+    return os.path.join(base, "vnhost", "backups")
+
+
+class Quiet:
+    """A front end that shows nothing and answers no prompt (nobody at the keyboard)."""
+
+    def event(self, machine, phase, what):
+        pass
+
+    def prompt(self, key, text):
+        return None
+
+    def enter_pressed(self):
+        return False
+
+
+class Runner:
+    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None):
+        self.device = device
+        self.machine = Calibration(options or Options(), port=port)
+        self.backup_dir = backup_dir or default_backup_dir()
+        self.ui = ui or Quiet()
+        self.signal = None
+        self._seen_events = 0
+
+    def _on_signal(self, signum, _frame):
+        if self.signal is None:
+            self.signal = signum
+
+    def run(self):
+        """Run to the end; returns the report. Installs SIGINT/SIGTERM handlers for the duration."""
+        previous = {}
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            try:
+                previous[signum] = signal.signal(signum, self._on_signal)
+            except ValueError:  # not the main thread: the caller handles signals
+                pass
+        try:
+            return self._loop()
+        finally:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+    def _now(self):
+        return self.device.clock.now()
+
+    def _loop(self):
+        m = self.machine
+        action = m.start(self._now())
+        aborted = False
+        while not isinstance(action, Done):
+            self._events()
+            if self.signal is not None and not aborted:
+                aborted = True
+                from ..errors import Interrupted
+                name = signal.Signals(self.signal).name
+                replacement = m.abort(self._now(), "interrupted", "interrupted by {}".format(name),
+                                      kind=lambda message, s=self.signal: Interrupted(s, message))
+                if replacement is not None:
+                    action = replacement
+                    continue
+            kwargs = self._do(action)
+            action = m.step(self._now(), **kwargs)
+        self._events()
+        return action.report
+
+    def _events(self):
+        events = self.machine.events
+        while self._seen_events < len(events):
+            phase, what = events[self._seen_events]
+            self._seen_events += 1
+            self.ui.event(self.machine, phase, what)
+
+    def _do(self, action):
+        d = self.device
+        try:
+            if isinstance(action, Read):
+                return {"reply": d.read_register(action.cls)}
+            if isinstance(action, Write):
+                value = d.write_register(action.value, verify=action.verify)
+                d.async_messages.clear()  # what came before the write is of the old output
+                return {"reply": value}
+            if isinstance(action, Persist):
+                d.write_settings()
+                return {"reply": True}
+            if isinstance(action, SaveBackup):
+                try:
+                    return {"reply": write_backup(self.backup_dir, action.data)}
+                except OSError as exc:
+                    return {"reply": ConfigError("cannot write the backup in {}: {}".format(self.backup_dir, exc))}
+            if isinstance(action, Listen):
+                return self._listen(action.seconds)
+            if isinstance(action, Prompt):
+                return {"answer": self.ui.prompt(action.key, action.text)}
+        except VnhostError as exc:
+            return {"reply": exc}
+        raise TypeError("unknown action {!r}".format(action))
+
+    def _listen(self, seconds):
+        clock = self.device.clock
+        deadline = clock.now() + seconds
+        messages, answer = [], None
+        while clock.now() < deadline and self.signal is None:
+            message = self.device.read_async(timeout=min(0.1, max(deadline - clock.now(), 0.0)))
+            if message is not None:
+                messages.append(message)
+            if self.ui.enter_pressed():
+                answer = "enter"
+                break
+        return {"samples": messages, "answer": answer}
+
+
+def calibrate(device, options=None, backup_dir=None, ui=None, port=None):
+    """Run the whole procedure on an open ``Device`` and return the report (a dict)."""
+    return Runner(device, options, backup_dir, ui, port).run()
