@@ -21,6 +21,7 @@ Heavy modules (numpy, the simulator) are imported inside the commands that need 
 
 import json
 import logging
+import os
 import signal
 import sys
 
@@ -400,6 +401,212 @@ def verify(path, solution, max_norm_variation, as_json):
     if not result["an012_pass"]:
         raise RejectedError("the norm varies by {:.2f} % (half-range), more than {} %".format(
             result["norm_half_range_pct"], max_norm_variation))
+
+
+class TerminalUI:
+    """The calibration at a terminal: AN012's steps as prompts, live coverage, Enter and Ctrl-C."""
+
+    WORDS = {
+        "rotate": "With a calm motion rotate the device around its principal axes, such that as many "
+                  "orientations as possible is reached; continue for at least a complete revolution about "
+                  "every axis. Press Enter to finish early, Ctrl-C to abort (the registers are restored).",
+        "verify": "Keep turning the device: verifying the result on fresh data (AN012: the norm must vary "
+                  "by less than {} %).",
+        "hold still": "Hold the device still: about to write the settings to flash.",
+        "rollback": "Restoring the registers as they were...",
+    }
+
+    def __init__(self, stream=None, stdin=None, max_norm_variation=1.0):
+        self.stream = stream or sys.stderr
+        self.stdin = stdin or sys.stdin
+        self.progress = Progress(self.stream)
+        self.max_norm_variation = max_norm_variation
+        self._said = set()
+
+    def _say(self, text):
+        self.progress.done()
+        self.progress._width = 0
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def event(self, machine, phase, what):
+        if what == "phase backup" and machine.info:
+            i = machine.info
+            self._say("Connected: {} firmware {}, serial number {}.".format(i.model, i.firmware, i.serial_number))
+        elif what == "phase check" and machine.backup_path:
+            self._say("Registers 23, 44, 47, 6, 7 and 30 backed up to {}.".format(machine.backup_path))
+        elif what == "rotate":
+            self._say(self.WORDS["rotate"])
+        elif what == "coverage":
+            self.progress.show(0, live_line(machine))
+        elif what == "phase verify":
+            self._say(self.WORDS["verify"].format(self.max_norm_variation))
+        elif what == "hold still" and what not in self._said:
+            self._said.add(what)
+            self._say(self.WORDS["hold still"])
+        elif what == "phase rollback":
+            self._say(self.WORDS["rollback"])
+
+    def prompt(self, key, text):
+        self._say(text)
+        line = self.stdin.readline()
+        if not line:
+            return None
+        return "no" if line.strip().lower().startswith("n") else "enter"
+
+    def enter_pressed(self):
+        import select
+        try:
+            ready, _, _ = select.select([self.stdin], [], [], 0)
+        except (ValueError, OSError):
+            return False
+        if ready:
+            self.stdin.readline()
+            return True
+        return False
+
+
+class LogUI:
+    """Nobody at the keyboard: progress lines on stderr, a few seconds apart; no prompts."""
+
+    def __init__(self):
+        self.progress = Progress(open(os.devnull, "w") if False else sys.stderr)
+        self.progress.tty = False
+
+    def event(self, machine, phase, what):
+        if what.startswith("phase "):
+            log.info("%s (%d %%)", what, machine.progress)
+        elif what == "coverage":
+            now = machine.phase_seconds.get("collect", 0.0) + len(machine.samples) / 40.0
+            self.progress.show(now, live_line(machine))
+
+    def prompt(self, key, text):
+        return None
+
+    def enter_pressed(self):
+        return False
+
+
+def live_line(machine):
+    cov = machine.coverage
+    bins = "".join("#" if b else "." for b in cov.get("bins", [0] * 8))
+    predicted = machine.predicted
+    text = "bins [{}] {}/8, grid {:.0f} %, predicted heading error {}, progress {} %".format(
+        bins, cov.get("bins_filled", 0), cov.get("grid_filled_pct", 0.0),
+        "{:.2f} deg".format(predicted) if predicted != float("inf") else "-", machine.progress)
+    if cov.get("bins_filled", 0) < 8 or predicted > 0.3:
+        text += "; " + cov.get("suggestion", "turn the device slowly in every direction")
+    return text
+
+
+@cli.command()
+@port_options
+@click.option("--yes", "-y", is_flag=True, help="Never prompt: persist without asking (cron, systemd).")
+@click.option("--json", "as_json", is_flag=True, help="The report as JSON on stdout.")
+@click.option("--source", type=click.Choice(["auto", "onboard", "host"]), default="auto", show_default=True,
+              help="Which solution is written: the on-board one (register 47), the host fit, or auto.")
+@click.option("--timeout", type=click.FloatRange(min=10.0), default=120.0, show_default=True,
+              help="Maximum seconds of collection.")
+@click.option("--max-norm-variation", type=click.FloatRange(min=0.0, min_open=True), default=1.0,
+              show_default=True, help="Verification limit on the norm's half-range, percent (AN012: 1).")
+@click.option("--max-dip-spread", type=click.FloatRange(min=0.0, min_open=True), default=0.5, show_default=True,
+              help="Verification limit on the spread of the dip angle, degrees.")
+@click.option("--converge-rate", type=click.IntRange(1, 5), default=5, show_default=True,
+              help="On-board estimator rate: 1 slow and accurate .. 5 fast (register 44).")
+@click.option("--no-persist", is_flag=True, help="Apply and verify, but do not write to flash (WNV).")
+@click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
+@click.option("--allow-offsets-only", is_flag=True,
+              help="On planar motion, calibrate the hard iron in the plane instead of refusing.")
+@click.option("--backup-dir", type=click.Path(file_okay=False), default=None,
+              help="Where backups go (default: ~/.local/share/vnhost/backups).")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False, writable=True), default=None,
+              help="Also write the JSON report here.")
+def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
+              no_persist, dry_run, allow_offsets_only, backup_dir, report_path):
+    """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
+
+    Backs up, resets the on-board estimator, collects while the device is turned, validates,
+    applies to register 23, verifies on fresh data, and writes to flash; any failure restores the
+    registers. At a terminal it prompts and shows coverage; with --yes or no terminal it never asks.
+    """
+    from .procedure.machine import Options
+    from .procedure.runner import Runner
+    interactive = not yes and sys.stdin.isatty() and sys.stderr.isatty()
+    options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
+                      max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
+                      dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
+                      confirm=interactive)
+    ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
+    with _open(port, baud) as device:
+        runner = Runner(device, options, backup_dir, ui, port=port)
+        report = runner.run()
+    if isinstance(ui, TerminalUI):
+        ui.progress.done()
+    text = json.dumps(report, indent=2)
+    if report_path:
+        with open(report_path, "w") as f:
+            f.write(text + "\n")
+    if as_json:
+        click.echo(text)
+    else:
+        click.echo(_describe_report(report))
+    failure = runner.machine.failure
+    if report["status"] != "passed" and failure is not None:
+        raise failure.kind(failure.message)
+
+
+def _describe_report(r):
+    lines = ["status: {}{}".format(r["status"], " ({})".format(r["reason"]) if r["reason"] else ""),
+             r["message"]]
+    if r["source"]:
+        lines.append("source: {} ({})".format(r["source"], r["source_reason"]))
+    v = r["verification"]
+    if v:
+        lines.append("verification: norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading "
+                     "bound {:.2f} deg".format(v["norm_std_pct"], v["norm_half_range_pct"],
+                                               "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
+                                               "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"],
+                                               v["heading_error_bound_deg"]))
+    if r["solution"]:
+        lines.append("register 23: C = {} B = {}".format(
+            [[round(x, 6) for x in row] for row in r["solution"]["C"]], [round(x, 6) for x in r["solution"]["B"]]))
+    lines.append("applied: {}, persisted: {}, backup: {}".format(r["applied"], r["persisted"], r["backup"]))
+    lines += ["note: " + n for n in r["notes"]]
+    return "\n".join(lines)
+
+
+@cli.command()
+@port_options
+@click.argument("path", metavar="SOLUTION", type=click.Path(exists=True, dir_okay=False))
+@click.option("--persist", is_flag=True, help="Also write the settings to flash (WNV).")
+@click.option("--backup-dir", type=click.Path(file_okay=False), default=None, help="Where the backup goes.")
+def apply(port, baud, path, persist, backup_dir):
+    """Write a solution (a fit -o file or a calibration report) to register 23; HSIOutput register 23 only."""
+    from .procedure.runner import apply_solution
+    C, B, units = load_solution(path)
+    if units not in ("G", "Gauss"):
+        raise RejectedError("{} is in {}, not Gauss: register 23 takes Gauss (fit a recording made by "
+                            "vnhost record)".format(path, units))
+    import numpy as np
+    if not np.linalg.det(C) > 0 or np.linalg.cond(C) > 4 or np.linalg.norm(B) > 3:
+        raise RejectedError("{}: the solution is not a plausible hard/soft iron".format(path))
+    with _open(port, baud) as device:
+        backup, notes = apply_solution(device, C, B, backup_dir, persist, port)
+    click.echo("applied {} to register 23{}; backup: {}".format(path, " and wrote flash" if persist else "", backup))
+    for note in notes:
+        click.echo("note: " + note)
+
+
+@cli.command()
+@port_options
+@click.argument("path", metavar="BACKUP", type=click.Path(exists=True, dir_okay=False))
+@click.option("--force", is_flag=True, help="Restore even if the backup is of another serial number.")
+def restore(port, baud, path, force):
+    """Write the registers of a backup file back (idempotent; verified by read-back)."""
+    from .procedure.runner import restore_backup
+    with _open(port, baud) as device:
+        for line in restore_backup(device, path, force):
+            click.echo(line)
 
 
 def _sim_options(func):

@@ -94,8 +94,8 @@ def collect(device, seconds, progress=None):
         if progress is not None and clock.now() - last_report >= 0.5:
             last_report = clock.now()
             progress(clock.now() - start, mag)
-    from .solver.data import spread_times
-    t = list(spread_times(t))
+    from .solver.data import regular_times
+    t = list(regular_times(t, device.read_register(AsyncDataOutputFrequency).rate or None))
     accel = np.array(accel, float) if accel else np.zeros((0, 3))
     gyro = np.array(gyro, float) if gyro else np.zeros((0, 3))
     return (np.array(t, float), np.array(mag, float).reshape(-1, 3),

@@ -47,7 +47,7 @@ TARGET_PREDICTED_DEG = 0.3    # collection may stop once the host fit predicts t
 REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
 REG47_STABLE_SECONDS = 4.0    # ...over this long
 FIT_EVERY_SECONDS = 2.0       # host fit cadence while collecting
-QUICK_FIT_SAMPLES = 1200      # at most this many samples in a fit while collecting
+QUICK_FIT_SAMPLES = 800       # at most this many samples in a fit while collecting
 VERIFY_SECONDS = 12.0         # fresh data for verification
 MIN_VERIFY_GRID_PCT = 15.0    # verification needs the device to move through this much of the sphere
 ROTATION_TOLERANCE_DEG = 0.2  # a gravity rotation smaller than this is not worth composing
@@ -319,14 +319,18 @@ class Calibration:
             self.samples.append((m.time if m.time is not None else 0.0, v["mag"], v.get("accel"), v.get("gyro")))
 
     def _arrays(self):
-        from ..solver.data import Samples, spread_times
-        t = spread_times([s[0] for s in self.samples])
+        from ..solver.data import Samples, regular_times
+        t = regular_times([s[0] for s in self.samples], self._stream_rate())
         mag = np.array([s[1] for s in self.samples], float)
         accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None
         gyro = np.array([s[3] for s in self.samples], float) if all(s[3] is not None for s in self.samples) else None
         if t.size and np.any(np.diff(t) <= 0):
             t = None
         return Samples(mag, t, accel, gyro, units="G")
+
+    def _stream_rate(self):
+        rate = self.saved.get(AsyncDataOutputFrequency)
+        return rate.rate if rate is not None and rate.rate else 40
 
     def _quick_fit(self, final=False):
         from ..solver.coverage import coverage
@@ -348,11 +352,15 @@ class Calibration:
         self.events.append(("collect", "coverage"))
 
     def _reg47_stable(self, now):
-        recent = [v for t, v in self.reg47_history if t >= now - REG47_STABLE_SECONDS]
-        if len(recent) < 3 or self.reg47_history[0][0] > now - REG47_STABLE_SECONDS:
+        """Register 47 has moved less than REG47_TOLERANCE since a reading at least
+        REG47_STABLE_SECONDS old (however sparse the readings), and is not the reset value."""
+        history = self.reg47_history
+        older = [i for i, (t, _) in enumerate(history) if t <= now - REG47_STABLE_SECONDS]
+        if not older or len(history) - older[-1] < 2:
             return False
-        spread = np.ptp(np.array(recent), axis=0)
-        return bool(np.all(spread < REG47_TOLERANCE)) and not np.allclose(recent[-1], [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0])
+        window = np.array([v for _, v in history[older[-1]:]])
+        return bool(np.all(np.ptp(window, axis=0) < REG47_TOLERANCE)) and \
+            not np.allclose(window[-1], [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0])
 
     def _completeness(self, elapsed):
         bins = self.coverage.get("bins_filled", 0) / 8.0

@@ -137,3 +137,57 @@ class Runner:
 def calibrate(device, options=None, backup_dir=None, ui=None, port=None):
     """Run the whole procedure on an open ``Device`` and return the report (a dict)."""
     return Runner(device, options, backup_dir, ui, port).run()
+
+
+def restore_backup(device, path, force=False):
+    """Write a backup file's registers back (or their folded equivalent). Idempotent: registers that
+    already hold the backed-up value are left alone. Returns a list of what was done."""
+    from ..registers import CalculatedMagCal
+    from .backup import read_backup, restore_plan, same
+    saved, data = read_backup(path)
+    info = device.info or device.identify()
+    if data.get("serial_number") not in (None, info.serial_number) and not force:
+        raise ConfigError("{} is a backup of serial number {}, this device is {} (--force to restore anyway)"
+                          .format(path, data.get("serial_number"), info.serial_number))
+    plan, note = restore_plan(saved, device.generation, device.read_register(CalculatedMagCal))
+    done = [note] if note else []
+    for value in plan:
+        if not same(device.read_register(type(value)), value):
+            device.write_register(value)
+            done.append("register {} restored".format(type(value).id))
+    if not done:
+        done.append("the device already matches the backup")
+    return done
+
+
+def apply_solution(device, C, B, backup_dir=None, persist=False, port=None):
+    """Write a solution (raw frame, Gauss) to register 23 and set HSIOutput to register 23 only.
+
+    The registers are backed up first; on any failure they are written back. Returns
+    (backup path, notes)."""
+    import numpy as np
+    from ..registers import HsiOutput, MagCalControl, MagCompensation
+    from .backup import BACKED_UP, backup_data, restore_plan
+    info = device.info or device.identify()
+    saved = {cls: device.read_register(cls) for cls in BACKED_UP}
+    path = write_backup(backup_dir or default_backup_dir(), backup_data(info, saved, port))
+    C = np.asarray(C, float)
+    value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
+    control = saved[MagCalControl].replace(device.generation, output=HsiOutput.REGISTER_23)
+    try:
+        device.write_register(value)
+        device.write_register(control)
+        if persist:
+            device.write_settings()
+    except BaseException:
+        plan, _ = restore_plan(saved, device.generation)
+        for old in plan:
+            try:
+                device.write_register(old)
+            except VnhostError:
+                log.error("could not restore register %d: run `vnhost restore %s`", type(old).id, path)
+        raise
+    notes = []
+    if saved[MagCalControl].output(device.generation) is HsiOutput.ONBOARD:
+        notes.append("HSIOutput was 'use on-board'; it is now register 23 only, so register 47 no longer applies")
+    return path, notes

@@ -127,24 +127,24 @@ def write_samples(path, samples, header=None):
             f.write(",".join(("%.4f" if i == 0 else "%.7g") % v for i, v in enumerate(row)) + "\n")
 
 
-def spread_times(t):
-    """Receive times made strictly increasing: lines read in one chunk share a time, so each run of
-    equal times is spread evenly back to the time before it (the line rate is steady)."""
-    t = np.asarray(t, dtype=float).copy()
+
+
+def regular_times(received, rate=None):
+    """Sample times from receive times, for a stream at a steady ``rate`` (Hz; estimated if None).
+
+    Lines arrive in bursts (read in one chunk, or held up behind a reply), so their receive times
+    bunch together; the device sent them 1/rate apart. A line can arrive late, never early, so going
+    backwards from the last line each one was sent at the latest one period before the next, and
+    no later than it was received (which also restarts the count after lost lines or a pause)."""
+    t = np.asarray(received, dtype=float)
     if len(t) < 2:
-        return t
-    i = 0
-    while i < len(t):
-        j = i
-        while j + 1 < len(t) and t[j + 1] <= t[i]:
-            j += 1
-        if j > i:
-            start = t[i - 1] if i > 0 else t[i] - (j - i + 1) * _typical_step(t)
-            t[i:j + 1] = start + (t[i] - start) * np.arange(1, j - i + 2) / (j - i + 1)
-        i = j + 1
-    return t
-
-
-def _typical_step(t):
-    steps = np.diff(np.unique(t))
-    return float(np.median(steps)) / 2 if len(steps) else 0.025
+        return t.copy()
+    if not rate:
+        span = float(t[-1] - t[0])
+        rate = (len(t) - 1) / span if span > 0 else 40.0
+    period = 1.0 / rate
+    out = np.empty_like(t)
+    out[-1] = t[-1]
+    for i in range(len(t) - 2, -1, -1):
+        out[i] = min(t[i], out[i + 1] - period)
+    return out

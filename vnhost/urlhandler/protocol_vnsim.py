@@ -14,8 +14,9 @@ from ..sim.clock import make_clock
 from ..sim.device import SimulatedVN100
 from ..sim.options import from_url
 
-#: What the port holds unread before the oldest bytes are lost, like a UART's driver buffer.
-READ_BUFFER = 16384
+#: What the port holds unread before the oldest bytes are lost, like a driver buffer (generous: an
+#: accelerated simulator outruns a busy reader quickly).
+READ_BUFFER = 1 << 20
 
 
 class Serial:
