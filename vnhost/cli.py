@@ -467,18 +467,20 @@ class TerminalUI:
 
 
 class LogUI:
-    """Nobody at the keyboard: progress lines on stderr, a few seconds apart; no prompts."""
+    """Nobody at the keyboard: progress lines on stderr, a few seconds apart; no prompts (-q: none)."""
 
     def __init__(self):
-        self.progress = Progress(open(os.devnull, "w") if False else sys.stderr)
+        self.progress = Progress(sys.stderr)
         self.progress.tty = False
+        self.quiet = log.getEffectiveLevel() > logging.WARNING
 
     def event(self, machine, phase, what):
+        if self.quiet:
+            return
         if what.startswith("phase "):
-            log.info("%s (%d %%)", what, machine.progress)
+            sys.stderr.write("vnhost: {} ({} %)\n".format(what, machine.progress))
         elif what == "coverage":
-            now = machine.phase_seconds.get("collect", 0.0) + len(machine.samples) / 40.0
-            self.progress.show(now, live_line(machine))
+            self.progress.show(len(machine.samples) / 40.0, live_line(machine))
 
     def prompt(self, key, text):
         return None

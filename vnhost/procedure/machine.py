@@ -122,6 +122,7 @@ class Calibration:
         self.source = None
         self.source_reason = None
         self.verification = None
+        self._offsets = False
         self.notes = []
         self._queue = []
         self._in_run = False
@@ -514,12 +515,13 @@ class Calibration:
         m = verify(data, C, B, self.options.max_norm_variation)
         X = data.mag if C is None else (data.mag - B) @ np.asarray(C).T
         grid = coverage(X, np.zeros(3))["grid_filled_pct"]
+        needed = 0.0 if self._offsets else MIN_VERIFY_GRID_PCT  # planar, as asked
         dip_ok = m["dip_spread_deg"] is None or m["dip_spread_deg"] < self.options.max_dip_spread
         norm_ok = m["norm_half_range_pct"] < self.options.max_norm_variation
         return {"norm_std_pct": m["norm_std_pct"], "norm_half_range_pct": m["norm_half_range_pct"],
                 "samples": m["samples"], "dip_deg": m["dip_deg"], "dip_spread_deg": m["dip_spread_deg"],
                 "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid,
-                "passed": bool(norm_ok and dip_ok and grid >= MIN_VERIFY_GRID_PCT)}
+                "passed": bool(norm_ok and dip_ok and grid >= needed)}
 
     def _verified(self, now, samples=None, **_):
         self._take(samples)
@@ -527,7 +529,7 @@ class Calibration:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
         self.verification = self._metrics(self._arrays())
         v = self.verification
-        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT:
+        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not self._offsets:
             raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
                                                     "sphere): keep turning it".format(v["grid_filled_pct"]),
                           NotEnoughDataError)

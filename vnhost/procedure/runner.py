@@ -150,14 +150,14 @@ def restore_backup(device, path, force=False):
         raise ConfigError("{} is a backup of serial number {}, this device is {} (--force to restore anyway)"
                           .format(path, data.get("serial_number"), info.serial_number))
     plan, note = restore_plan(saved, device.generation, device.read_register(CalculatedMagCal))
-    done = [note] if note else []
+    done = []
     for value in plan:
         if not same(device.read_register(type(value)), value):
             device.write_register(value)
             done.append("register {} restored".format(type(value).id))
     if not done:
-        done.append("the device already matches the backup")
-    return done
+        return ["the device already matches the backup" + (" (its register 47 folded into 23)" if note else "")]
+    return ([note] if note else []) + done
 
 
 def apply_solution(device, C, B, backup_dir=None, persist=False, port=None):

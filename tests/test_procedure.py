@@ -1,0 +1,243 @@
+"""The calibration procedure against the simulator and its truth: every profile, both estimators,
+a prior register 23, planar motion, interruption in every phase, the library API stepped by hand."""
+
+import math
+import tempfile
+
+import numpy as np
+import pytest
+
+from vnhost.device import Device
+from vnhost.errors import DeviceError
+from vnhost.procedure.machine import (Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup,
+                                      Write, PHASES)
+from vnhost.procedure.runner import Quiet, Runner, calibrate
+from vnhost.sim.truth import effective
+
+
+def open_sim(**options):
+    options.setdefault("speed", "max")
+    query = "&".join("{}={}".format(k, v) for k, v in sorted(options.items()))
+    return Device.open("vnsim://?" + query)
+
+
+def output_map(engine):
+    """What the device's output does to the raw field now: (C, B)."""
+    return effective(engine.regs[23], engine.regs[44], engine.regs[47], engine.generation)
+
+
+def same_output(a, b, tol=2e-5):
+    return np.allclose(a[0], b[0], atol=tol) and np.allclose(a[1], b[1], atol=tol)
+
+
+def run(device, **options):
+    return calibrate(device, Options(**options), backup_dir=tempfile.mkdtemp())
+
+
+@pytest.mark.parametrize("profile", ["fw1", "fw2", "fw3"])
+@pytest.mark.parametrize("estimator", ["magnetometer", "gravity"])
+def test_tumble_calibration_leaves_under_half_a_degree(profile, estimator):
+    device = open_sim(profile=profile, estimator=estimator, seed=3)
+    report = run(device)
+    engine = device.port.sim
+    assert report["status"] == "passed", report
+    assert report["applied"] and report["persisted"]
+    truth = engine.truth_report()
+    assert truth["heading_error_worst_deg"] < 0.5
+    assert engine.flash[23] == engine.regs[23]                      # persisted
+    v = report["verification"]
+    assert v["passed"] and v["norm_half_range_pct"] < 1.0 and v["dip_spread_deg"] < 0.5
+    assert report["coverage"]["bins_filled"] == 8
+    assert set(report["phase_seconds"]) >= {"identify", "backup", "collect", "verify", "persist"}
+
+
+@pytest.mark.parametrize("estimator", ["magnetometer", "gravity"])
+def test_with_a_prior_register_23_the_result_is_composed(estimator):
+    device = open_sim(estimator=estimator, seed=5)
+    engine = device.port.sim
+    C_true, B_true = engine.truth.true_solution
+    engine.regs[23] = [1.04, 0.02, 0, 0.02, 0.97, 0, 0, 0, 1.01] + list(B_true * 0.6)
+    engine.flash[23] = list(engine.regs[23])
+    report = run(device)
+    assert report["status"] == "passed", report
+    assert engine.truth_report()["heading_error_worst_deg"] < 0.5
+    # on-board and host solutions are reported in the raw frame: both close to the truth
+    for key in ("onboard_solution", "host_solution"):
+        B = np.array(report[key]["B"])
+        assert np.linalg.norm(B - B_true) < 0.01, key
+
+
+def test_report_fields():
+    report = run(open_sim(seed=2), source="host")
+    for key in ("status", "reason", "message", "firmware", "serial_number", "source", "solution",
+                "onboard_solution", "host_solution", "verification", "coverage", "applied", "persisted",
+                "backup", "phase_seconds"):
+        assert key in report
+    assert report["source"] == "host" and report["reason"] is None
+    for key in ("norm_std_pct", "norm_half_range_pct", "samples", "dip_deg", "dip_spread_deg",
+                "heading_error_bound_deg", "passed"):
+        assert key in report["verification"]
+    assert set(report["coverage"]) == {"bins_filled", "grid_filled_pct"}
+
+
+def test_planar_motion_is_refused_and_the_output_restored():
+    device = open_sim(motion="planar", seed=1)
+    engine = device.port.sim
+    before = output_map(engine)
+    report = run(device, timeout=40)
+    assert report["status"] == "failed" and report["reason"] == "planar_motion"
+    assert "rotate about" in report["message"]
+    assert same_output(before, output_map(engine))
+    assert not any(text.startswith("VNWNV") for _, text in engine.received)
+
+
+def test_planar_motion_with_offsets_only_calibrates_the_hard_iron_in_the_plane():
+    device = open_sim(motion="planar", seed=1, soft_iron="1,0,0,0,1,0,0,0,1", hard_iron="0.1,-0.15,0.05")
+    report = run(device, timeout=30, allow_offsets_only=True, max_dip_spread=90)
+    assert report["source"] == "host-offsets"
+    engine = device.port.sim
+    B = np.array(engine.regs[23][9:])
+    assert abs(B[0] - 0.1) < 0.01 and abs(B[1] + 0.15) < 0.01
+
+
+def test_dry_run_writes_nothing():
+    device = open_sim(seed=2, motion_start="0")
+    engine = device.port.sim
+    report = run(device, dry_run=True, timeout=30)
+    assert report["dry_run"] and not report["applied"] and report["backup"] is None
+    assert report["host_solution"] is not None and report["predicted_heading_error_deg"] is not None
+    assert not any(text.startswith(("VNWRG", "VNWNV")) for _, text in engine.received)
+
+
+class Interrupt(Quiet):
+    """A front end that pulls the plug (a signal, or a device error) on entering a phase."""
+
+    def __init__(self, runner_box, phase, how):
+        self.box, self.phase, self.how = runner_box, phase, how
+
+    def event(self, machine, phase, what):
+        if what == "phase " + self.phase:
+            runner = self.box[0]
+            if self.how == "signal":
+                import signal
+                runner.signal = signal.SIGTERM
+            else:
+                device = runner.device
+                original = device.read_register, device.write_register, device.read_async
+
+                def broken(*a, **k):
+                    device.read_register, device.write_register, device.read_async = original
+                    raise DeviceError(7, "injected")
+                device.read_register = device.write_register = device.read_async = broken
+
+
+@pytest.mark.parametrize("phase", ["backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply",
+                                   "verify", "persist"])
+@pytest.mark.parametrize("how", ["signal", "error"])
+def test_interruption_in_every_phase_leaves_the_output_as_it_was(phase, how):
+    device = open_sim(seed=4)
+    engine = device.port.sim
+    before = output_map(engine)
+    flash_before = {k: list(v) for k, v in engine.flash.items()}
+    box = []
+    runner = Runner(device, Options(), tempfile.mkdtemp(), None)
+    runner.ui = Interrupt(box, phase, how)
+    box.append(runner)
+    report = runner.run()
+    if report["status"] == "passed":
+        assert phase == "persist" and how == "error"  # nothing left to interrupt
+        return
+    assert report["status"] == ("aborted" if how == "signal" else "failed")
+    assert same_output(before, output_map(engine)), (phase, how, report["notes"])
+    assert not report["applied"] and not report["persisted"]
+    assert engine.flash == flash_before
+
+
+def test_progress_never_reads_100_before_the_result_is_applied():
+    seen = []
+
+    class Watch(Quiet):
+        def event(self, machine, phase, what):
+            seen.append((phase, machine.progress, machine.applied))
+    device = open_sim(seed=6)
+    runner = Runner(device, Options(), tempfile.mkdtemp(), Watch())
+    report = runner.run()
+    assert report["status"] == "passed"
+    assert all(p < 100 for phase, p, applied in seen[:-1])
+    assert seen[-1][1] == 100
+    device = open_sim(seed=6, motion="planar")
+    runner = Runner(device, Options(timeout=20), tempfile.mkdtemp(), Watch())
+    runner.run()
+    assert runner.machine.progress < 100
+
+
+def test_the_machine_stepped_by_hand_from_a_host_loop():
+    """A host controller drives the pure machine itself: here, a minimal loop."""
+    device = open_sim(seed=7, estimator="gravity")
+    machine = Calibration(Options(persist=False))
+    action = machine.start(device.clock.now())
+    kinds = set()
+    while not isinstance(action, Done):
+        kinds.add(type(action).__name__)
+        now = device.clock.now
+        if isinstance(action, Read):
+            action = machine.step(now(), reply=device.read_register(action.cls))
+        elif isinstance(action, Write):
+            action = machine.step(now(), reply=device.write_register(action.value, action.verify))
+        elif isinstance(action, Persist):
+            device.write_settings()
+            action = machine.step(now(), reply=True)
+        elif isinstance(action, SaveBackup):
+            action = machine.step(now(), reply="/dev/null")
+        elif isinstance(action, Listen):
+            end, got = now() + action.seconds, []
+            while now() < end:
+                m = device.read_async(timeout=0.1)
+                if m:
+                    got.append(m)
+            action = machine.step(now(), samples=got)
+        elif isinstance(action, Prompt):
+            action = machine.step(now(), answer=None)
+    report = action.report
+    assert report["status"] == "passed" and not report["persisted"]
+    assert {"Read", "Write", "Listen", "SaveBackup"} <= kinds
+    assert machine.phase == "done" and all(p in PHASES for p in machine.phase_seconds)
+
+
+def test_a_device_error_mid_run_rolls_back_and_says_why():
+    device = open_sim(seed=8, err_rate="0.0")
+    engine = device.port.sim
+    before = output_map(engine)
+    original = device.write_register
+    calls = []
+
+    def flaky(value, verify=True):
+        calls.append(type(value).id)
+        if type(value).id == 23 and len([c for c in calls if c == 23]) == 1:
+            raise DeviceError(7, "WRG,23")
+        return original(value, verify)
+    device.write_register = flaky
+    report = run(device)
+    assert report["status"] == "failed" and report["reason"] == "protocol_error"
+    assert "device error 7" in report["message"]
+    assert same_output(before, output_map(engine))
+
+
+def test_verification_failure_restores_and_never_persists():
+    # steel nearby: a field gradient no hard/soft iron can remove
+    device = open_sim(seed=9, gradient="3")
+    engine = device.port.sim
+    before = output_map(engine)
+    report = run(device, timeout=40)
+    assert report["status"] == "failed"
+    assert report["reason"] in ("verification_failed", "onboard_invalid", "host_invalid", "host_fit_refused")
+    assert same_output(before, output_map(engine))
+    assert not any(text.startswith("VNWNV") for _, text in engine.received)
+
+
+def test_sources_onboard_and_host():
+    for source in ("onboard", "host"):
+        device = open_sim(seed=10, estimator="gravity")
+        report = run(device, source=source)
+        assert report["status"] == "passed" and report["source"] == source
+        assert device.port.sim.truth_report()["heading_error_worst_deg"] < 0.5
