@@ -490,13 +490,14 @@ class LogUI:
 
 
 def live_line(machine):
+    from .procedure.machine import TARGET_PREDICTED_DEG
     cov = machine.coverage
     bins = "".join("#" if b else "." for b in cov.get("bins", [0] * 8))
     predicted = machine.predicted
     text = "bins [{}] {}/8, grid {:.0f} %, predicted heading error {}, progress {} %".format(
         bins, cov.get("bins_filled", 0), cov.get("grid_filled_pct", 0.0),
         "{:.2f} deg".format(predicted) if predicted != float("inf") else "-", machine.progress)
-    if cov.get("bins_filled", 0) < 8 or predicted > 0.3:
+    if cov.get("bins_filled", 0) < 8 or predicted > TARGET_PREDICTED_DEG:
         text += "; " + cov.get("suggestion", "turn the device slowly in every direction")
     return text
 

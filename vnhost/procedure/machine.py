@@ -43,7 +43,7 @@ MAX_HARD_IRON_G = 3.0
 MAX_SOFT_IRON_DEVIATION = 0.6  # |C - I| entries (det-1 gauge) beyond this are not a plausible soft iron
 CHECK_SECONDS = 2.0           # stream check before anything is written
 MIN_COLLECT_SECONDS = 8.0     # never judge coverage on less
-TARGET_PREDICTED_DEG = 0.3    # collection may stop once the host fit predicts this (2 sigma, worst case)
+TARGET_PREDICTED_DEG = 0.5    # collection may stop once the host fit predicts this (2 sigma, worst case)
 REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
 REG47_STABLE_SECONDS = 4.0    # ...over this long
 FIT_EVERY_SECONDS = 2.0       # host fit cadence while collecting
@@ -304,8 +304,6 @@ class Calibration:
                 self.notes.append("collection ended at the time limit ({:.0f} s)".format(self.options.timeout))
             return self._stop(now)
         self.progress = max(self.progress, int(PROGRESS["collect"] + 45 * min(1.0, self._completeness(elapsed))))
-        if self.options.dry_run:
-            return self._wait(Listen(1.0), self._collected)
         return self._run([Read(CalculatedMagCal)], self._reg47_read, now)
 
     def _reg47_read(self, now, replies):
@@ -338,6 +336,8 @@ class Calibration:
         from ..solver.ellipsoid import sphere_seed
         from ..solver.fit import fit
         data = self._arrays()
+        if self.options.dry_run:  # nothing was reset: fit the raw field behind whatever the output carried
+            data = self._raw_samples(data, quiet=True)
         step = 1 if final else max(1, len(data) // QUICK_FIT_SAMPLES)
         if step > 1:  # while collecting, an evenly spaced subset keeps each fit quick
             data = data.subset(np.arange(len(data)) % step == 0)
@@ -402,6 +402,8 @@ class Calibration:
         host_error = None
         if self.host is None:
             host_error = getattr(self, "_host_refusal", None) or RejectedError("not enough data for a host fit")
+        elif self.options.dry_run:
+            self.host_raw = (self.host.C, self.host.B)   # fitted to the raw field already
         else:
             self.host_raw = self._frame_raw(self.host.C, self.host.B)
         onboard_error = None
@@ -448,17 +450,29 @@ class Calibration:
             return Done(self.report())
         return self._apply(now)
 
-    def _raw_samples(self, data):
+    def _raw_samples(self, data, quiet=False):
         """Samples of the field after register 23 taken back to the raw field."""
+        from ..solver.data import Samples
         reg23 = self.saved[MagCompensation]
         C23, B23 = np.array(reg23.C), np.array(reg23.B)
-        if self.options.dry_run and self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
-            self.notes.append("dry run: the output carried the on-board solution; it was undone with register 47 "
-                              "as read at the start")
-            reg47 = self.saved[CalculatedMagCal]
-            C23, B23 = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
-        from ..solver.data import Samples
-        raw = data.mag @ np.linalg.inv(C23).T + B23
+        if not (self.options.dry_run and self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD):
+            raw = data.mag @ np.linalg.inv(C23).T + B23
+            return Samples(raw, data.t, data.accel, data.gyro, units="G")
+        # a dry run changes nothing, so the output carried register 47 as it evolved: undo each sample
+        # with the reading of register 47 that was current when it was taken
+        if not quiet:
+            self.notes.append("dry run: the output carried the on-board solution; each sample was taken back to "
+                              "the raw field with the register 47 read around it")
+        readings = [(-math.inf, self.saved[CalculatedMagCal].flat())] + self.reg47_history
+        times = np.array([t for t, _ in readings])
+        raw = np.empty_like(data.mag)
+        received = np.array([s[0] for s in self.samples])
+        for k, (t, flat) in enumerate(readings):
+            end = times[k + 1] if k + 1 < len(readings) else math.inf
+            pick = (received >= t) & (received < end)
+            if np.any(pick):
+                C, B = self._frame_raw(np.array(flat[:9]).reshape(3, 3), np.array(flat[9:]))
+                raw[pick] = data.mag[pick] @ np.linalg.inv(C).T + B
         return Samples(raw, data.t, data.accel, data.gyro, units="G")
 
     def _invalid(self, solution, raw_data):

@@ -40,23 +40,28 @@ def quasi_static(samples):
 
 def _filtered_down(t, accel, gyro, reverse=False):
     order = range(len(t) - 1, -1, -1) if reverse else range(len(t))
-    raw = -accel / np.linalg.norm(accel, axis=1)[:, None]
-    out = np.empty_like(raw)
+    raw = (-accel / np.linalg.norm(accel, axis=1)[:, None]).tolist()
+    rates, times = gyro.tolist(), t.tolist()
+    out = [None] * len(times)
     gap = 5 * float(np.median(np.abs(np.diff(t))))
-    down, previous = None, None
+    down = previous = None
     for i in order:
-        if down is None or abs(t[i] - t[previous]) > gap:  # start again after a gap in the data
-            down = raw[i].copy()
+        if down is None or abs(times[i] - times[previous]) > gap:  # start again after a gap in the data
+            down = list(raw[i])
         else:
-            dt = t[i] - t[previous]
-            # a vector fixed in the world turns against the body's rotation
-            down = rotation_vector(-0.5 * (gyro[i] + gyro[previous]) * dt) @ down
+            dt = times[i] - times[previous]
+            # a vector fixed in the world turns against the body's rotation: d(down)/dt = down x omega
+            w = [0.5 * (a + b) * dt for a, b in zip(rates[i], rates[previous])]
+            x, y, z = down
+            down = [x + y * w[2] - z * w[1], y + z * w[0] - x * w[2], z + x * w[1] - y * w[0]]
             alpha = min(1.0, abs(dt) / FILTER_SECONDS)
-            down = (1 - alpha) * down + alpha * raw[i]
-            down /= np.linalg.norm(down)
+            r = raw[i]
+            down = [(1 - alpha) * d + alpha * q for d, q in zip(down, r)]
+            n = math.sqrt(down[0] ** 2 + down[1] ** 2 + down[2] ** 2)
+            down = [d / n for d in down]
         out[i] = down
         previous = i
-    return out
+    return np.array(out)
 
 
 def gravity_directions(samples):
@@ -116,15 +121,9 @@ def align(C, B, samples):
     residual = np.sum(down * (U @ Q.T), axis=1)
     residual = residual - residual.mean()
     sigma2 = float(np.var(residual)) * len(residual) / max(len(residual) - 4, 1)
-    # neighbouring samples share their tilt error (the hand moves slowly): batch means over blocks
-    # of a few filter time constants say how much less independent information there is
-    if samples.t is not None and len(samples.t) > 1:
-        period = float(np.median(np.diff(samples.t))) or 1.0
-        block = max(1, int(round(2 * FILTER_SECONDS / period)))
-        count = len(residual) // block
-        if count >= 5:
-            means = residual[:count * block].reshape(count, block).mean(axis=1)
-            sigma2 = max(sigma2, block * float(np.var(means)))
+    # neighbouring samples share their tilt error (the hand moves slowly, the filter smooths): the
+    # integrated autocorrelation of the residuals says how many samples make one independent one
+    sigma2 *= _correlation_time(residual)
     out.update({
         "rotation": Q.tolist(),
         "rotation_deg": math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Q) - 1) / 2)))),
@@ -132,6 +131,22 @@ def align(C, B, samples):
         "covariance": (sigma2 * np.linalg.inv(H)).tolist(),
     })
     return _dips(out, C, B, X, down, Q)
+
+
+def _correlation_time(r, floor=0.3):
+    """1 + 2 * sum of the autocorrelations of ``r`` while they stay above ``floor``."""
+    r = np.asarray(r, float) - np.mean(r)
+    var = float(r @ r)
+    if len(r) < 10 or var <= 0:
+        return 1.0
+    spectrum = np.fft.rfft(r, 2 * len(r))
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:len(r)] / var
+    total = 1.0
+    for rho in acf[1:len(r) // 4]:
+        if rho < floor:
+            break
+        total += 2.0 * rho
+    return total
 
 
 def _dips(out, C, B, X, down, Q):

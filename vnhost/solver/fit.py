@@ -260,12 +260,13 @@ def _block(a, b):
 
 
 def _attitude_grid():
-    out = []
+    rotations, tilts = [], []
     for yaw in np.radians(np.arange(0, 360, 30.0)):
         for pitch in np.radians(np.arange(-60, 61, 30.0)):
             for roll in np.radians(np.arange(-180, 180, 45.0)):
-                out.append((matrix_from_ypr(yaw, pitch, roll), matrix_from_ypr(0.0, pitch, roll)))
-    return out
+                rotations.append(matrix_from_ypr(yaw, pitch, roll))
+                tilts.append(matrix_from_ypr(0.0, pitch, roll))
+    return np.array(rotations), np.array(tilts)
 
 
 _GRID = None
@@ -276,36 +277,33 @@ def predicted_heading_error(names, cov, W, R0, dip_deg):
     global _GRID
     if _GRID is None:
         _GRID = _attitude_grid()
+    rotations, tilts = _GRID
     I = math.radians(dip_deg)
     f = np.array([math.cos(I), 0.0, math.sin(I)])
-    Winv = np.linalg.inv(W)
-    worst = 0.0
-    for R, T in _GRID:
-        m = R0 * (R.T @ f)
-        y = Winv @ m
-        cols = []
-        for name in names:
-            if name.startswith("B_"):
-                cols.append(-W[:, "xyz".index(name[2])])
-            elif name == "scale":
-                cols.append(y)
-            elif name.startswith("C_"):
-                k, l = "xyz".index(name[2]), "xyz".index(name[3])
-                e = np.zeros(3)
-                e[k] += y[l]
-                if k != l:
-                    e[l] += y[k]
-                cols.append(e)
-            else:  # rot_k: m -> m + theta x m
-                axis = np.zeros(3)
-                axis[int("xyz".index(name[4]))] = 1.0
-                cols.append(np.cross(axis, m))
-        dm = np.column_stack(cols)
-        l = T @ m
-        h = l[0] ** 2 + l[1] ** 2
-        g = (l[1] * T[0] - l[0] * T[1]) / h @ dm
-        worst = max(worst, float(g @ cov @ g))
-    return math.degrees(PREDICTION_SIGMAS * math.sqrt(worst))
+    m = R0 * np.einsum("aji,j->ai", rotations, f)          # the compensated field at each attitude
+    y = m @ np.linalg.inv(W).T                             # the same, before W
+    l = np.einsum("aij,aj->ai", tilts, m)
+    g = (l[:, 1, None] * tilts[:, 0, :] - l[:, 0, None] * tilts[:, 1, :]) / (l[:, 0] ** 2 + l[:, 1] ** 2)[:, None]
+    columns = []
+    for name in names:
+        if name.startswith("B_"):
+            dm = np.broadcast_to(-W[:, "xyz".index(name[2])], m.shape)
+        elif name == "scale":
+            dm = y
+        elif name.startswith("C_"):
+            k, l_ = "xyz".index(name[2]), "xyz".index(name[3])
+            dm = np.zeros_like(m)
+            dm[:, k] += y[:, l_]
+            if k != l_:
+                dm[:, l_] += y[:, k]
+        else:  # rot_k: m -> m + theta x m
+            axis = np.zeros(3)
+            axis["xyz".index(name[4])] = 1.0
+            dm = np.cross(axis, m)
+        columns.append(np.sum(g * dm, axis=1))
+    G = np.column_stack(columns)
+    variance = np.einsum("ap,pq,aq->a", G, cov, G)
+    return math.degrees(PREDICTION_SIGMAS * math.sqrt(max(float(np.max(variance)), 0.0)))
 
 
 def planar_offsets(samples, C0, B0):
