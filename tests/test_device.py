@@ -2,7 +2,7 @@
 
 import pytest
 
-from vnhost.errors import ConfigError, DeviceError, NoDeviceError, WriteVerifyError
+from vnhost.errors import ConfigError, DeviceError, NoDeviceError
 from vnhost.protocol import CHECKSUM_16
 from vnhost.registers import (REGISTERS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
                               CommunicationProtocolControl, HsiMode, HsiOutput, MagCalControl,

@@ -1,7 +1,6 @@
 """The calibration procedure against the simulator and its truth: every profile, both estimators,
 a prior register 23, planar motion, interruption in every phase, the library API stepped by hand."""
 
-import math
 import tempfile
 
 import numpy as np
@@ -241,3 +240,33 @@ def test_sources_onboard_and_host():
         report = run(device, source=source)
         assert report["status"] == "passed" and report["source"] == source
         assert device.port.sim.truth_report()["heading_error_worst_deg"] < 0.5
+
+
+def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
+    from vnhost.cli import exit_code
+    from vnhost.procedure.runner import restore_backup
+    device = open_sim(seed=11, close_at="12")
+    engine = device.port.sim
+    before = output_map(engine)
+    runner = Runner(device, Options(), tempfile.mkdtemp())
+    report = runner.run()
+    assert report["status"] == "failed" and report["reason"] == "device_lost"
+    failure = runner.machine.failure
+    assert exit_code(failure.kind(failure.message)) == 74
+    assert any("vnhost restore" in n for n in report["notes"])
+    # plugged in again: the backup puts the output back
+    engine.closed = False
+    engine.options["close_at"] = None
+    restore_backup(device, report["backup"])
+    assert same_output(before, output_map(engine))
+
+
+def test_a_device_that_goes_silent_mid_run_is_rolled_back_when_it_answers_again():
+    device = open_sim(seed=12, reset_at="15")   # a spontaneous reset: 1.5 s of silence, registers from flash
+    engine = device.port.sim
+    before_flash = {k: list(v) for k, v in engine.flash.items()}
+    report = run(device)
+    # either the run rode it out (and passed), or it failed and the output is what flash holds
+    if report["status"] != "passed":
+        assert engine.regs[23] == before_flash[23]
+    assert not (report["persisted"] and report["status"] != "passed")

@@ -1,7 +1,6 @@
 """The simulator against its truth: the estimator, the pipeline, motion and time."""
 
 import math
-import os
 
 import numpy as np
 import pytest

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from vnhost.errors import NotEnoughDataError, RejectedError, VnhostError
+from vnhost.errors import NotEnoughDataError, RejectedError
 from vnhost.solver.coverage import coverage
 from vnhost.solver.data import Samples, parse_samples, read_samples, write_samples
 from vnhost.solver.ellipsoid import residuals_and_jacobian

@@ -21,7 +21,6 @@ Heavy modules (numpy, the simulator) are imported inside the commands that need 
 
 import json
 import logging
-import os
 import signal
 import sys
 

@@ -66,3 +66,22 @@ def compose(C23, B23, C47, B47):
     behind a non-identity register 23 back into register 23."""
     C23, C47 = np.asarray(C23, float), np.asarray(C47, float)
     return C47 @ C23, np.asarray(B23, float) + np.linalg.solve(C23, np.asarray(B47, float))
+
+
+def attitude_grid(yaw_step=30.0, pitch_limit=60.0, pitch_step=30.0, roll_step=45.0):
+    """A grid of attitudes: (rotations N x 3 x 3, tilts N x 3 x 3, yaws N radians), the tilt being the
+    rotation without its yaw (roll and pitch only), for tilt-compensated headings."""
+    rotations, tilts, yaws = [], [], []
+    for yaw in np.radians(np.arange(0.0, 360.0, yaw_step)):
+        for pitch in np.radians(np.arange(-pitch_limit, pitch_limit + 1e-9, pitch_step)):
+            for roll in np.radians(np.arange(-180.0, 180.0, roll_step)):
+                rotations.append(matrix_from_ypr(yaw, pitch, roll))
+                tilts.append(matrix_from_ypr(0.0, pitch, roll))
+                yaws.append(yaw)
+    return np.array(rotations), np.array(tilts), np.array(yaws)
+
+
+def headings(m, tilts):
+    """Tilt-compensated magnetic heading (radians) of body-frame fields m (N x 3) at the given tilts."""
+    level = np.einsum("nij,nj->ni", tilts, m)
+    return np.arctan2(-level[:, 1], level[:, 0])

@@ -26,12 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, NoDeviceError, NotEnoughDataError, PortError, RejectedError, VnhostError
+from ..errors import (ConfigError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError, RejectedError,
+                      VnhostError)
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
-                         CommunicationProtocolControl, FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
+                         FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, ModelNumber, SerialNumber)
-from ..geometry import compose, matrix_from_ypr
-from .backup import BACKED_UP, backup_data, restore_plan
+from ..geometry import attitude_grid, compose, headings
+from .backup import BACKED_UP, backup_data, restore_plan, same
 
 # ---- acceptance limits, with their physical meaning ---------------------------------------------
 MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
@@ -253,8 +254,7 @@ class Calibration:
             raise Failure("no_stream", "no asynchronous magnetometer output arrived in {:.0f} s".format(CHECK_SECONDS),
                           NoDeviceError)
         norms = np.linalg.norm(np.array(mags), axis=1)
-        # the output may carry register 23 (and 47): judge the raw field behind it
-        field = float(np.median(norms))
+        field = float(np.median(norms))  # as output: any compensation keeps it near Earth's
         if not MIN_FIELD_G <= field <= MAX_FIELD_G:
             raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is 0.22-0.67 G (is the sensor "
                                                "next to a magnet or steel, or not a magnetometer in Gauss?)".format(field))
@@ -515,6 +515,7 @@ class Calibration:
         value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
         output = MagCalControl.build(HsiMode.OFF, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
         self.written = True
+        self._applied_values = (value, output)
         return self._run([Write(value, True), Write(output, True)], self._applied, now)
 
     def _applied(self, now, replies):
@@ -574,6 +575,18 @@ class Calibration:
             self.notes.append("not written to flash, as asked: the calibration lasts until the next reset")
             self._enter("done", now)
             return Done(self.report())
+        return self._persist(now)
+
+    def _persist(self, now):
+        """WNV, once registers 23 and 44 still hold what was applied and verified (a reset in between
+        would have reverted them, and WNV would then write the old values as if they were new)."""
+        return self._run([Read(MagCompensation), Read(MagCalControl)], self._still_applied, now)
+
+    def _still_applied(self, now, replies):
+        reg23, reg44 = replies
+        if not same(reg23, self._applied_values[0]) or reg44 != self._applied_values[1]:
+            raise Failure("device_reset", "the device reverted its registers after verification (did it reset?): "
+                                          "nothing was written to flash", ProtocolError)
         return self._run([Persist()], self._persisted, now)
 
     def _still(self, now, samples=None, **_):
@@ -583,7 +596,7 @@ class Calibration:
             return self._wait(Listen(1.0), self._still)
         if rates and max(rates) > STILL_RATE:
             self.notes.append("the device was still moving when the settings were written to flash")
-        return self._run([Persist()], self._persisted, now)
+        return self._persist(now)
 
     def _persisted(self, now, replies):
         self.persisted = True
@@ -593,13 +606,16 @@ class Calibration:
     # ---- failure and rollback ---------------------------------------------------------------
 
     def _device_failed(self, now, exc):
+        kind = type(exc)
         if isinstance(exc, (PortError, NoDeviceError)):
-            reason = "device_lost"
+            reason, kind = "device_lost", PortError   # it answered when the run began: lost mid-run
         elif isinstance(exc, ConfigError):
             reason = "backup_failed"
         else:
             reason = "protocol_error"
-        return self._fail(now, Failure(reason, str(exc), type(exc)))
+        failure = Failure(reason, str(exc), kind)
+        failure.port_closed = isinstance(exc, PortError)
+        return self._fail(now, failure)
 
     def _fail(self, now, failure):
         if self.failure is None:
@@ -612,9 +628,9 @@ class Calibration:
         if not self.written or self.phase in ("rollback", "done") or self.persisted:
             self._enter("done", now)
             return Done(self.report())
-        if self.failure.reason == "device_lost":
-            self.notes.append("the device was lost: its registers could not be restored; run "
-                              "`vnhost restore {}` once it is back".format(self.backup_path))
+        if getattr(self.failure, "port_closed", False):
+            self.notes.append("the port failed: the registers could not be restored; run "
+                              "`vnhost restore {}` once the device is back".format(self.backup_path))
             self._enter("done", now)
             return Done(self.report())
         self._enter("rollback", now)
@@ -686,19 +702,13 @@ class Calibration:
 
 
 def heading_difference(a, b, dip_deg=60.0):
-    """Worst heading difference (degrees) between two raw-frame solutions over a grid of attitudes."""
+    """Worst heading difference (degrees) between two raw-frame solutions over a grid of attitudes:
+    the field is taken to be what ``b`` says, and both compensate it."""
     Ca, Ba = (np.asarray(x, float) for x in a)
     Cb, Bb = (np.asarray(x, float) for x in b)
     I = math.radians(dip_deg)
-    f = np.array([math.cos(I), 0.0, math.sin(I)])
-    worst = 0.0
-    for yaw in np.radians(np.arange(0, 360, 30.0)):
-        for pitch in np.radians(np.arange(-60, 61, 30.0)):
-            for roll in np.radians(np.arange(-180, 180, 45.0)):
-                R = matrix_from_ypr(yaw, pitch, roll)
-                T = matrix_from_ypr(0.0, pitch, roll)
-                raw = np.linalg.solve(Cb, R.T @ f) + Bb      # the field as b says it is
-                la, lb = T @ (Ca @ (raw - Ba)), T @ (R.T @ f)
-                d = math.atan2(-la[1], la[0]) - math.atan2(-lb[1], lb[0])
-                worst = max(worst, abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))))
-    return worst
+    rotations, tilts, _ = attitude_grid()
+    field = np.einsum("nji,j->ni", rotations, np.array([math.cos(I), 0.0, math.sin(I)]))
+    raw = field @ np.linalg.inv(Cb).T + Bb
+    d = headings((raw - Ba) @ Ca.T, tilts) - headings(field, tilts)
+    return float(np.max(np.abs(np.degrees(np.arctan2(np.sin(d), np.cos(d))))))

@@ -8,20 +8,9 @@ compensated norm. ``effective`` turns a register 23/44/47 state into that one co
 
 import numpy as np
 
-from ..geometry import compose, matrix_from_ypr
+from ..geometry import attitude_grid, compose, headings
 
-
-def _attitudes():
-    yaws = np.radians(np.arange(0.0, 360.0, 15.0))
-    pitches = np.radians(np.arange(-80.0, 81.0, 10.0))
-    rolls = np.radians(np.arange(-180.0, 180.0, 20.0))
-    out = [(y, p, r) for y in yaws for p in pitches for r in rolls]
-    return np.array(out)
-
-
-_GRID = _attitudes()
-_ROTATIONS = np.array([matrix_from_ypr(*a) for a in _GRID])
-_TILTS = np.array([matrix_from_ypr(0.0, p, r) for _, p, r in _GRID])
+_ROTATIONS, _TILTS, _YAWS = attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0)
 
 
 def effective(reg23, reg44, reg47, generation):
@@ -56,9 +45,8 @@ class Truth:
         """Heading error (worst, RMS; degrees) and norm spread (percent) of m_out = C (m_raw - B)."""
         C, B = np.asarray(C, float), np.asarray(B, float)
         out = (self.raw_field() - B) @ C.T
-        level = np.einsum("nij,nj->ni", _TILTS, out)  # undo the true roll and pitch, keep yaw
-        measured = np.arctan2(-level[:, 1], level[:, 0])
-        err = np.degrees(np.angle(np.exp(1j * (measured - _GRID[:, 0]))))
+        measured = headings(out, _TILTS)  # tilt-compensated with the true roll and pitch
+        err = np.degrees(np.angle(np.exp(1j * (measured - _YAWS))))
         norms = np.linalg.norm(out, axis=1)
         median = float(np.median(norms))
         lo, hi = np.percentile(norms, [0.5, 99.5])

@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import NotEnoughDataError, RejectedError
 from . import align as alignment
 from .coverage import AXES, coverage, directions, plane_axis
-from ..geometry import matrix_from_ypr
+from ..geometry import attitude_grid
 from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit, parameters, residuals_and_jacobian
 
 MIN_SAMPLES = 12                 # below this no model is worth fitting
@@ -259,16 +259,6 @@ def _block(a, b):
     return out
 
 
-def _attitude_grid():
-    rotations, tilts = [], []
-    for yaw in np.radians(np.arange(0, 360, 30.0)):
-        for pitch in np.radians(np.arange(-60, 61, 30.0)):
-            for roll in np.radians(np.arange(-180, 180, 45.0)):
-                rotations.append(matrix_from_ypr(yaw, pitch, roll))
-                tilts.append(matrix_from_ypr(0.0, pitch, roll))
-    return np.array(rotations), np.array(tilts)
-
-
 _GRID = None
 
 
@@ -276,8 +266,8 @@ def predicted_heading_error(names, cov, W, R0, dip_deg):
     """PREDICTION_SIGMAS times the heading error's standard deviation, at the worst attitude of a grid."""
     global _GRID
     if _GRID is None:
-        _GRID = _attitude_grid()
-    rotations, tilts = _GRID
+        _GRID = attitude_grid()
+    rotations, tilts, _ = _GRID
     I = math.radians(dip_deg)
     f = np.array([math.cos(I), 0.0, math.sin(I)])
     m = R0 * np.einsum("aji,j->ai", rotations, f)          # the compensated field at each attitude
