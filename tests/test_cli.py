@@ -140,4 +140,4 @@ def test_busy_port_is_75():
             result = vnhost("info", "--port", sim.path)
         finally:
             holder.close()
-    assert result.returncode == 75 and "in use" in result.stderr
+    assert result.returncode == 75 and "in use by process {}".format(os.getpid()) in result.stderr

@@ -12,6 +12,7 @@ the precision the device prints.
 import errno
 import logging
 import os
+import sys
 import time
 from collections import deque, namedtuple
 
@@ -102,7 +103,7 @@ class Device:
 
     def close(self):
         try:
-            self.port.close()
+            release_port(self.port)
         except (OSError, serial.SerialException):
             pass
 
@@ -438,8 +439,57 @@ class Device:
         self.transact("KMD", [1 if present else 0])
 
 
+def _pid_file(path):
+    """Where the holder of the lock on ``path`` writes its PID: an advisory lock cannot name its owner."""
+    base = os.environ.get("XDG_RUNTIME_DIR") or "/tmp"
+    name = os.path.realpath(path).strip("/").replace("/", "_")
+    return os.path.join(base, "vnhost-{}.pid".format(name))
+
+
+def _holder(path):
+    try:
+        with open(_pid_file(path)) as f:
+            pid, _, command = f.read().strip().partition(" ")
+        os.kill(int(pid), 0)
+    except (OSError, ValueError):
+        return "another process"
+    return "process {} ({})".format(pid, command or "?")
+
+
+def _claim(port, path):
+    """Write our PID beside the lock; ``release_port`` removes it."""
+    pid_file = _pid_file(path)
+    try:
+        with open(pid_file, "w") as f:
+            f.write("{} {}\n".format(os.getpid(), " ".join(os.path.basename(a) if i == 0 else a
+                                                           for i, a in enumerate(sys.argv))))
+        port.vnhost_pid_file = pid_file
+    except OSError:
+        pass
+
+
+def release_port(port):
+    """Close a port opened by ``open_port`` and drop its PID file."""
+    pid_file = getattr(port, "vnhost_pid_file", None)
+    try:
+        port.close()
+    finally:
+        if pid_file:
+            try:
+                with open(pid_file) as f:
+                    mine = f.read().split(" ")[0] == str(os.getpid())
+                if mine:
+                    os.unlink(pid_file)
+            except OSError:
+                pass
+
+
 def open_port(url, baud=115200, lock=True):
-    """Open a pyserial port for ``url``, mapping failures to the vnhost exception family."""
+    """Open a pyserial port for ``url``, mapping failures to the vnhost exception family.
+
+    A device path is locked exclusively (flock, released by the kernel when the process ends, so a
+    stale lock never blocks) and the holder's PID is kept in a small file beside it so that a
+    second vnhost can say who has the port."""
     is_path = "://" not in url
     if is_path and not os.path.exists(url):
         raise NoDeviceError("no serial port at {}".format(url))
@@ -447,13 +497,16 @@ def open_port(url, baud=115200, lock=True):
     if is_path and lock:
         kwargs["exclusive"] = True
     try:
-        return serial.serial_for_url(url, **kwargs)
+        port = serial.serial_for_url(url, **kwargs)
+        if is_path and lock:
+            _claim(port, url)
+        return port
     except ValueError as exc:
         raise ConfigError("cannot open {}: {}".format(url, exc)) from None
     except serial.SerialException as exc:
         text = str(exc)
         if "exclusively lock" in text or getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
-            raise PortBusyError("port {} is in use by another process".format(url)) from None
+            raise PortBusyError("port {} is in use by {}".format(url, _holder(url))) from None
         if getattr(exc, "errno", None) in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
             raise NoDeviceError("no serial port at {}: {}".format(url, text)) from None
         if getattr(exc, "errno", None) in (errno.EACCES, errno.EPERM):
