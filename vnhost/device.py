@@ -401,7 +401,7 @@ class Device:
 
     def write_settings(self):
         """WNV: persist the current registers to flash (send it while the sensor is still)."""
-        self.transact("WNV", timeout=LONG_TIMEOUT, retries=1)
+        self.transact("WNV", timeout=LONG_TIMEOUT)
 
     def reset(self):
         """RST: reboot; registers reload from flash. Returns once the device answers again."""

@@ -47,7 +47,7 @@ MIN_COLLECT_SECONDS = 8.0     # never judge coverage on less
 TARGET_PREDICTED_DEG = 0.5    # collection may stop once the host fit predicts this (2 sigma, worst case)
 REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
 REG47_STABLE_SECONDS = 4.0    # ...over this long
-FIT_EVERY_SECONDS = 2.0       # host fit cadence while collecting
+FIT_EVERY_SECONDS = 3.0       # host fit cadence while collecting
 QUICK_FIT_SAMPLES = 800       # at most this many samples in a fit while collecting
 VERIFY_SECONDS = 12.0         # fresh data for verification
 MIN_VERIFY_GRID_PCT = 15.0    # verification needs the device to move through this much of the sphere
@@ -342,7 +342,7 @@ class Calibration:
         if step > 1:  # while collecting, an evenly spaced subset keeps each fit quick
             data = data.subset(np.arange(len(data)) % step == 0)
         try:
-            self.host = fit(data)
+            self.host = fit(data, robust=final)
             self.predicted = self.host.predicted_heading_error_deg
             centre = self.host.B
         except VnhostError as exc:

@@ -22,7 +22,7 @@ from .motion import make_motion
 from .options import from_mapping
 from .profiles import PROFILES
 from .truth import Truth
-from ..geometry import quaternion_from_matrix, rotation_vector, ypr_from_matrix
+from ..geometry import quaternion_from_matrix, ypr_from_matrix
 from .world import World, draw_hard_iron, draw_soft_iron
 
 INPUT_BUFFER = 256
@@ -106,6 +106,7 @@ class SimulatedVN100:
         self._async_paused = False
         self._faults = sorted((t, name) for name in ("noise_at", "reset_at", "silent_at", "close_at")
                               for t in [o[name]] if t is not None)
+        self.last_time = 0.0
 
     # ---- state ---------------------------------------------------------------------------------
 
@@ -157,6 +158,7 @@ class SimulatedVN100:
 
     def _advance(self, now):
         """Run estimator ticks, async samples and faults due up to ``now``, in time order."""
+        self.last_time = max(self.last_time, now)
         while True:
             fault_t = self._faults[0][0] if self._faults else math.inf
             sample_t = self._next_sample() if self._async_active() else math.inf
@@ -184,7 +186,8 @@ class SimulatedVN100:
             return
         R, _, _, position = self.motion.state(t)
         after23, _ = self.compensate(self.world.raw_mag(R, t, self.rng, position))
-        down = R.T @ rotation_vector(self.rng.normal(0.0, ATTITUDE_ERROR, 3)) @ np.array([0.0, 0.0, 1.0])
+        down = R[2] + self.rng.normal(0.0, ATTITUDE_ERROR, 3)   # R^T (0, 0, 1), off by a filter's error
+        down /= np.linalg.norm(down)
         self.estimator.step(t, after23, down, self.regs[44][2])
         self.regs[47] = [float(v) for v in self.estimator.C.ravel()] + [float(v) for v in self.estimator.B]
 

@@ -166,12 +166,19 @@ def _why(model, dilution, U, misfit=None):
     return what + "; " + cov["suggestion"]
 
 
-def fit(samples, model="auto", dip_deg=None):
-    """The Solution for ``samples`` (a ``Samples``). ``model``: "auto", 3, 6, 9 or 12."""
+def fit(samples, model="auto", dip_deg=None, robust=True):
+    """The Solution for ``samples`` (a ``Samples``). ``model``: "auto", 3, 6, 9 or 12.
+
+    ``robust=False`` skips the removal of outliers and disturbed segments (a quick look while data
+    is still coming in)."""
     X = np.asarray(samples.mag, dtype=float)
     _check_motion(X)
     b0, W0, R0 = algebraic_seed(X)
-    keep, removed, b1, W1 = _reject(samples, X, b0, W0, R0)
+    if robust:
+        keep, removed, b1, W1 = _reject(samples, X, b0, W0, R0)
+    else:
+        b1, W1, _, _, _, _ = geometric_fit(9, X, b0, W0, R0)
+        keep, removed = np.ones(len(X), bool), {"outliers": 0, "segments": [], "samples": 0}
     if np.linalg.norm(b1 - b0) > R0 or not 0.2 < np.linalg.det(W1) < 5:
         b1, W1 = b0, W0  # the symmetric fit wandered off along a direction the data cannot see
     if np.sum(keep) < MIN_SAMPLES:
