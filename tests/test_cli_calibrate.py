@@ -110,7 +110,7 @@ def test_a_signal_during_collection_restores_the_output(tmp_path, signum, code):
 
 def test_interactive_calibration_through_a_terminal(tmp_path):
     master, slave = os.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "vnhost", "calibrate", "--port", "vnsim://?speed=20&seed=3",
+    proc = subprocess.Popen([sys.executable, "-m", "vnhost", "calibrate", "--port", "vnsim://?speed=max&seed=3",
                              "--backup-dir", str(tmp_path)], stdin=slave, stdout=slave, stderr=slave,
                             close_fds=True)
     os.close(slave)

@@ -182,7 +182,7 @@ def test_a_stale_pid_file_never_blocks_and_the_holder_is_named():
     with pty_simulator() as (path, _):
         with open(_pid_file(path), "w") as f:
             f.write("999999 vnhost calibrate\n")       # a holder long gone
-        with Device.open(path) as first:
+        with Device.open(path):
             assert open(_pid_file(path)).read().startswith(str(os.getpid()))
             with pytest.raises(PortBusyError) as info:
                 Device.open(path)

@@ -71,19 +71,37 @@ def _raise_interrupted(signum, _frame):
     raise Interrupted(signum, "interrupted by {}".format(signal.Signals(signum).name))
 
 
-def _emit(data, as_json):
-    if as_json:
-        click.echo(json.dumps(data, indent=2))
-    else:
-        for key, value in data.items():
-            click.echo("{}: {}".format(key, value))
-
-
 def _check_baud(_ctx, _param, value):
     from .protocol import BAUD_RATES
     if value is not None and value not in BAUD_RATES:
         raise click.BadParameter("not a VN-100 rate ({})".format(", ".join(map(str, BAUD_RATES))))
     return value
+
+
+class Number(click.ParamType):
+    """A finite number within bounds (click's FloatRange takes inf and nan, and click 7 has no open
+    bounds)."""
+
+    name = "number"
+
+    def __init__(self, low=None, high=None, low_open=False, integer=False):
+        self.low, self.high, self.low_open, self.integer = low, high, low_open, integer
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            number = value
+        else:
+            try:
+                number = int(value, 10) if self.integer else float(value)
+            except (TypeError, ValueError):
+                self.fail("{!r} is not {}".format(value, "an integer" if self.integer else "a number"), param, ctx)
+        if number != number or number in (float("inf"), float("-inf")):
+            self.fail("{!r} is not a finite number".format(value), param, ctx)
+        if self.low is not None and (number < self.low or (self.low_open and number == self.low)):
+            self.fail("{} must be {} {}".format(value, ">" if self.low_open else ">=", self.low), param, ctx)
+        if self.high is not None and number > self.high:
+            self.fail("{} must be <= {}".format(value, self.high), param, ctx)
+        return number
 
 
 def port_options(func):
@@ -180,7 +198,7 @@ def _print_register(value, as_json):
 
 @cli.command()
 @port_options
-@click.option("--seconds", type=click.FloatRange(min=0.0), default=None,
+@click.option("--seconds", type=Number(0.0), default=None,
               help="Stop after this many seconds (default: until interrupted).")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line.")
 def stream(port, baud, seconds, as_json):
@@ -224,58 +242,21 @@ def _print_async(message, start, as_json):
     click.echo("{:9.3f} VN{} {}".format(t or 0.0, message.kind, " ".join(parts)))
 
 
-class Progress:
-    """Progress on stderr: one line rewritten in place at a terminal, else a line every few seconds."""
-
-    EVERY = 5.0
-
-    def __init__(self, stream=None):
-        self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty()
-        self._last = None
-        self._width = 0
-
-    def show(self, elapsed, text):
-        if self.tty:
-            line = text.ljust(self._width)
-            self._width = len(text)
-            self.stream.write("\r" + line)
-            self.stream.flush()
-        elif self._last is None or elapsed - self._last >= self.EVERY:
-            self._last = elapsed
-            self.stream.write("vnhost: " + text + "\n")
-            self.stream.flush()
-
-    def done(self):
-        if self.tty and self._width:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def _coverage_text(mags):
-    import numpy as np
-    from .solver.coverage import coverage
-    from .solver.ellipsoid import sphere_seed
-    X = np.asarray(mags, float)
-    centre = sphere_seed(X)[0] if len(X) >= 10 else X.mean(axis=0)
-    cov = coverage(X, centre)
-    return "bins {}/8, grid {:.0f} %".format(cov["bins_filled"], cov["grid_filled_pct"])
-
-
 @cli.command()
 @port_options
-@click.option("--seconds", type=click.FloatRange(min=1.0), required=True, help="How long to record.")
+@click.option("--seconds", type=Number(1.0), required=True, help="How long to record.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, writable=True), required=True,
               help="Sample file to write (vnhost's CSV with # header lines).")
 def record(port, baud, seconds, output):
     """Record raw samples (no user compensation) while the device is turned; registers restored after."""
     from .record import record as take
     from .solver.data import write_samples
+    from .ui import Progress, coverage_text
     progress = Progress()
     with _open(port, baud) as device:
         def show(elapsed, mags):
             progress.show(elapsed, "recording {:.0f}/{:.0f} s, {} samples, {}".format(
-                elapsed, seconds, len(mags), _coverage_text(mags)))
+                elapsed, seconds, len(mags), coverage_text(mags)))
         try:
             samples, header = take(device, seconds, show)
         finally:
@@ -293,7 +274,7 @@ def _load(path):
 @click.argument("path", metavar="FILE", type=click.Path(exists=True, dir_okay=False))
 @click.option("--model", type=click.Choice(["auto", "3", "6", "9", "12"]), default="auto", show_default=True,
               help="3 offsets only, 6 diagonal, 9 symmetric, 12 aligned with gravity.")
-@click.option("--dip", type=click.FloatRange(-90, 90), default=None,
+@click.option("--dip", type=Number(-90, 90), default=None,
               help="Dip angle (degrees) for the heading prediction, when the data has no accelerometer.")
 @click.option("--format", "fmt", type=click.Choice(["json", "vn100", "magneto", "px4", "ardupilot", "matlab"]),
               default=None, help="Print the solution in another tool's convention.")
@@ -351,31 +332,11 @@ def _describe_solution(data):
     return "\n".join(rows)
 
 
-def load_solution(path):
-    """C, B and units from a ``fit -o`` file (or a calibration report's ``solution``)."""
-    try:
-        with open(path) as f:
-            data = json.load(f)
-    except (OSError, ValueError) as exc:
-        raise ConfigError("cannot read solution {}: {}".format(path, exc)) from None
-    if isinstance(data, dict) and isinstance(data.get("solution"), dict):
-        data = dict(data["solution"], units=data.get("units", "G"))
-    try:
-        import numpy as np
-        C = np.array(data["C"], float).reshape(3, 3)
-        B = np.array(data["B"], float).reshape(3)
-    except (KeyError, TypeError, ValueError):
-        raise ConfigError("{} holds no solution (C as 3x3, B as 3 numbers)".format(path)) from None
-    if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
-        raise ConfigError("{}: the solution is not finite".format(path))
-    return C, B, data.get("units", "unknown")
-
-
 @cli.command()
 @click.argument("path", metavar="FILE", type=click.Path(exists=True, dir_okay=False))
 @click.option("--solution", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Apply this solution (a fit -o file) to the data first.")
-@click.option("--max-norm-variation", type=click.FloatRange(min=0.0, min_open=True), default=1.0,
+@click.option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0,
               show_default=True, help="AN012's limit on the norm's half-range, percent.")
 @click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
 def verify(path, solution, max_norm_variation, as_json):
@@ -384,6 +345,7 @@ def verify(path, solution, max_norm_variation, as_json):
     samples = _load(path)
     C = B = None
     if solution:
+        from .solver.formats import load_solution
         C, B, _ = load_solution(solution)
     result = measure(samples, C, B, max_norm_variation)
     if as_json:
@@ -402,118 +364,19 @@ def verify(path, solution, max_norm_variation, as_json):
             result["norm_half_range_pct"], max_norm_variation))
 
 
-class TerminalUI:
-    """The calibration at a terminal: AN012's steps as prompts, live coverage, Enter and Ctrl-C."""
-
-    WORDS = {
-        "rotate": "With a calm motion rotate the device around its principal axes, such that as many "
-                  "orientations as possible is reached; continue for at least a complete revolution about "
-                  "every axis. Press Enter to finish early, Ctrl-C to abort (the registers are restored).",
-        "verify": "Keep turning the device: verifying the result on fresh data (AN012: the norm must vary "
-                  "by less than {} %).",
-        "hold still": "Hold the device still: about to write the settings to flash.",
-        "rollback": "Restoring the registers as they were...",
-    }
-
-    def __init__(self, stream=None, stdin=None, max_norm_variation=1.0):
-        self.stream = stream or sys.stderr
-        self.stdin = stdin or sys.stdin
-        self.progress = Progress(self.stream)
-        self.max_norm_variation = max_norm_variation
-        self._said = set()
-
-    def _say(self, text):
-        self.progress.done()
-        self.progress._width = 0
-        self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def event(self, machine, phase, what):
-        if what == "phase backup" and machine.info:
-            i = machine.info
-            self._say("Connected: {} firmware {}, serial number {}.".format(i.model, i.firmware, i.serial_number))
-        elif what == "phase check" and machine.backup_path:
-            self._say("Registers 23, 44, 47, 6, 7 and 30 backed up to {}.".format(machine.backup_path))
-        elif what == "rotate":
-            self._say(self.WORDS["rotate"])
-        elif what == "coverage":
-            self.progress.show(0, live_line(machine))
-        elif what == "phase verify":
-            self._say(self.WORDS["verify"].format(self.max_norm_variation))
-        elif what == "hold still" and what not in self._said:
-            self._said.add(what)
-            self._say(self.WORDS["hold still"])
-        elif what == "phase rollback":
-            self._say(self.WORDS["rollback"])
-
-    def prompt(self, key, text):
-        self._say(text)
-        line = self.stdin.readline()
-        if not line:
-            return None
-        return "no" if line.strip().lower().startswith("n") else "enter"
-
-    def enter_pressed(self):
-        import select
-        try:
-            ready, _, _ = select.select([self.stdin], [], [], 0)
-        except (ValueError, OSError):
-            return False
-        if ready:
-            self.stdin.readline()
-            return True
-        return False
-
-
-class LogUI:
-    """Nobody at the keyboard: progress lines on stderr, a few seconds apart; no prompts (-q: none)."""
-
-    def __init__(self):
-        self.progress = Progress(sys.stderr)
-        self.progress.tty = False
-        self.quiet = log.getEffectiveLevel() > logging.WARNING
-
-    def event(self, machine, phase, what):
-        if self.quiet:
-            return
-        if what.startswith("phase "):
-            sys.stderr.write("vnhost: {} ({} %)\n".format(what, machine.progress))
-        elif what == "coverage":
-            self.progress.show(len(machine.samples) / 40.0, live_line(machine))
-
-    def prompt(self, key, text):
-        return None
-
-    def enter_pressed(self):
-        return False
-
-
-def live_line(machine):
-    from .procedure.machine import TARGET_PREDICTED_DEG
-    cov = machine.coverage
-    bins = "".join("#" if b else "." for b in cov.get("bins", [0] * 8))
-    predicted = machine.predicted
-    text = "bins [{}] {}/8, grid {:.0f} %, predicted heading error {}, progress {} %".format(
-        bins, cov.get("bins_filled", 0), cov.get("grid_filled_pct", 0.0),
-        "{:.2f} deg".format(predicted) if predicted != float("inf") else "-", machine.progress)
-    if cov.get("bins_filled", 0) < 8 or predicted > TARGET_PREDICTED_DEG:
-        text += "; " + cov.get("suggestion", "turn the device slowly in every direction")
-    return text
-
-
 @cli.command()
 @port_options
 @click.option("--yes", "-y", is_flag=True, help="Never prompt: persist without asking (cron, systemd).")
 @click.option("--json", "as_json", is_flag=True, help="The report as JSON on stdout.")
 @click.option("--source", type=click.Choice(["auto", "onboard", "host"]), default="auto", show_default=True,
               help="Which solution is written: the on-board one (register 47), the host fit, or auto.")
-@click.option("--timeout", type=click.FloatRange(min=10.0), default=120.0, show_default=True,
+@click.option("--timeout", type=Number(10.0), default=120.0, show_default=True,
               help="Maximum seconds of collection.")
-@click.option("--max-norm-variation", type=click.FloatRange(min=0.0, min_open=True), default=1.0,
+@click.option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0,
               show_default=True, help="Verification limit on the norm's half-range, percent (AN012: 1).")
-@click.option("--max-dip-spread", type=click.FloatRange(min=0.0, min_open=True), default=0.5, show_default=True,
+@click.option("--max-dip-spread", type=Number(0.0, low_open=True), default=0.5, show_default=True,
               help="Verification limit on the spread of the dip angle, degrees.")
-@click.option("--converge-rate", type=click.IntRange(1, 5), default=5, show_default=True,
+@click.option("--converge-rate", type=Number(1, 5, integer=True), default=5, show_default=True,
               help="On-board estimator rate: 1 slow and accurate .. 5 fast (register 44).")
 @click.option("--no-persist", is_flag=True, help="Apply and verify, but do not write to flash (WNV).")
 @click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
@@ -533,6 +396,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     """
     from .procedure.machine import Options
     from .procedure.runner import Runner
+    from .ui import LogUI, TerminalUI
     interactive = not yes and sys.stdin.isatty() and sys.stderr.isatty()
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
                       max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
@@ -585,6 +449,7 @@ def _describe_report(r):
 def apply(port, baud, path, persist, backup_dir):
     """Write a solution (a fit -o file or a calibration report) to register 23; HSIOutput register 23 only."""
     from .procedure.runner import apply_solution
+    from .solver.formats import load_solution
     C, B, units = load_solution(path)
     if units not in ("G", "Gauss"):
         raise RejectedError("{} is in {}, not Gauss: register 23 takes Gauss (fit a recording made by "

@@ -19,8 +19,11 @@ PX4 and ArduPilot hold a symmetric matrix only: a solution aligned with gravity 
 rotation there, and ``render`` says so in a comment line.
 """
 
+import json
+
 import numpy as np
 
+from ..errors import ConfigError
 from ..protocol import format_float, frame
 
 FORMATS = ("json", "vn100", "magneto", "px4", "ardupilot", "matlab")
@@ -77,3 +80,22 @@ def render(C, B, units, fmt):
         return ("% MATLAB (magcal) convention: m_cal = (m - b) * A, row vectors, units {}\n"
                 "A = [{}];\nb = [{}];".format(units, rows, " ".join("%.9g" % v for v in B)))
     raise ValueError("unknown format {!r} (known: {})".format(fmt, ", ".join(FORMATS)))
+
+
+def load_solution(path):
+    """C, B and units from a ``fit -o`` file (or a calibration report's ``solution``)."""
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise ConfigError("cannot read solution {}: {}".format(path, exc)) from None
+    if isinstance(data, dict) and isinstance(data.get("solution"), dict):
+        data = dict(data["solution"], units=data.get("units", "G"))
+    try:
+        C = np.array(data["C"], float).reshape(3, 3)
+        B = np.array(data["B"], float).reshape(3)
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError("{} holds no solution (C as 3x3, B as 3 numbers)".format(path)) from None
+    if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
+        raise ConfigError("{}: the solution is not finite".format(path))
+    return C, B, data.get("units", "unknown")
