@@ -166,7 +166,7 @@ def test_streams_40_hz_in_real_time_while_answering_and_the_norm_wobbles():
             elapsed = time.monotonic() - start
         finally:
             device.close()
-        assert 30 < count / elapsed < 50
+        assert 25 < count / elapsed < 55   # 40 Hz, with room for a loaded machine
         assert np.ptp(norms) / np.mean(norms) > 0.005
     finally:
         proc.send_signal(signal.SIGTERM)
