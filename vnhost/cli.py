@@ -454,9 +454,10 @@ def apply(port, baud, path, persist, backup_dir):
     if units not in ("G", "Gauss"):
         raise RejectedError("{} is in {}, not Gauss: register 23 takes Gauss (fit a recording made by "
                             "vnhost record)".format(path, units))
-    import numpy as np
-    if not np.linalg.det(C) > 0 or np.linalg.cond(C) > 4 or np.linalg.norm(B) > 3:
-        raise RejectedError("{}: the solution is not a plausible hard/soft iron".format(path))
+    from .procedure.machine import implausible
+    problem = implausible(C, B)
+    if problem:
+        raise RejectedError("{}: the solution is not a plausible hard/soft iron: {}".format(path, problem))
     with _open(port, baud) as device:
         backup, notes = apply_solution(device, C, B, backup_dir, persist, port)
     click.echo("applied {} to register 23{}; backup: {}".format(path, " and wrote flash" if persist else "", backup))

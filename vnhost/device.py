@@ -145,23 +145,28 @@ class Device:
         model = self.read_register(ModelNumber).model
         firmware = self.read_register(FirmwareVersion).version
         self.generation = firmware_generation(firmware)
-        revision = self._optional(HardwareRevision, "revision")
-        serial_number = self._optional(SerialNumber, "serial_number")
-        control = self._optional(CommunicationProtocolControl)
+        revision, serial_number, control = (self._identity(cls) for cls in (
+            HardwareRevision, SerialNumber, CommunicationProtocolControl))
         if control is not None and control.serial_checksum == CommunicationProtocolControl.CHECKSUM_CRC16:
             self.checksum = CHECKSUM_16
-        self.info = DeviceInfo(model, revision, serial_number, firmware, self.generation)
+        self.info = DeviceInfo(model, revision and revision.revision,
+                               serial_number and serial_number.serial_number, firmware, self.generation)
         return self.info
 
-    def _optional(self, cls, attr=None):
+    def _identity(self, cls):
+        value = self.read_optional(cls)
+        if value is None:
+            log.warning("register %d (%s) is not on this device", cls.id, cls.title)
+        return value
+
+    def read_optional(self, reg):
+        """Like ``read_register``, but None where this model lacks the register (error 4 or 8)."""
         try:
-            value = self.read_register(cls)
+            return self.read_register(reg)
         except DeviceError as exc:
             if exc.code in (4, 8):
-                log.warning("register %d (%s) is not on this device", cls.id, cls.title)
                 return None
             raise
-        return getattr(value, attr) if attr else value
 
     def _set_port_baud(self, rate):
         try:

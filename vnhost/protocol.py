@@ -107,9 +107,7 @@ def parse_packet(line):
     body, star, tail = line.rpartition(b"*")
     if not star:
         raise FramingError("no checksum in packet {!r}".format(_show(line)))
-    if tail.upper() == b"XX":
-        kind = CHECKSUM_BYPASS
-    elif tail.upper() == b"XXXX":
+    if tail.upper() in (b"XX", b"XXXX"):
         kind = CHECKSUM_BYPASS
     elif len(tail) == 2 and _HEX.match(tail):
         kind = CHECKSUM_8

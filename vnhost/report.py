@@ -1,6 +1,5 @@
 """What ``vnhost info`` reports: the device's identity and its magnetometer calibration registers."""
 
-from .errors import DeviceError
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagCalControl,
                         MagCompensation, SerialBaudRate)
 
@@ -9,22 +8,13 @@ def _solution(value):
     return None if value is None else {"C": [list(row) for row in value.C], "B": list(value.B)}
 
 
-def _read_optional(device, cls):
-    try:
-        return device.read_register(cls)
-    except DeviceError as exc:
-        if exc.code in (4, 8):
-            return None
-        raise
-
-
 def device_summary(device):
     """The JSON of ``vnhost info``; a register the device lacks (error 8) reads as null."""
     info = device.info or device.identify()
-    baud = _read_optional(device, SerialBaudRate)
-    ador = _read_optional(device, AsyncDataOutputType)
-    rate = _read_optional(device, AsyncDataOutputFrequency)
-    control = _read_optional(device, MagCalControl)
+    baud = device.read_optional(SerialBaudRate)
+    ador = device.read_optional(AsyncDataOutputType)
+    rate = device.read_optional(AsyncDataOutputFrequency)
+    control = device.read_optional(MagCalControl)
     return {
         "model": info.model,
         "hardware_revision": info.hardware_revision,
@@ -33,11 +23,11 @@ def device_summary(device):
         "baud": None if baud is None else baud.baud,
         "async_type": None if ador is None else ador.ador,
         "async_rate": None if rate is None else rate.rate,
-        "mag_compensation": _solution(_read_optional(device, MagCompensation)),
+        "mag_compensation": _solution(device.read_optional(MagCompensation)),
         "mag_cal_control": None if control is None else {
             "hsi_mode": control.hsi_mode, "hsi_output": control.hsi_output,
             "converge_rate": control.converge_rate},
-        "calculated_mag_cal": _solution(_read_optional(device, CalculatedMagCal)),
+        "calculated_mag_cal": _solution(device.read_optional(CalculatedMagCal)),
     }
 
 

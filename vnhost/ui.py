@@ -34,9 +34,11 @@ class Progress:
             self.stream.flush()
 
     def done(self):
+        """End the line being rewritten, so that what follows starts on a line of its own."""
         if self.tty and self._width:
             self.stream.write("\n")
             self.stream.flush()
+        self._width = 0
 
 
 def coverage_text(mags):
@@ -71,7 +73,6 @@ class TerminalUI:
 
     def _say(self, text):
         self.progress.done()
-        self.progress._width = 0
         self.stream.write(text + "\n")
         self.stream.flush()
 

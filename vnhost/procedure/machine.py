@@ -477,24 +477,7 @@ class Calibration:
 
     def _invalid(self, solution, raw_data):
         """None when a raw-frame solution is acceptable, else the reason."""
-        C, B = (np.asarray(x, float) for x in solution)
-        if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
-            return "not finite"
-        det = np.linalg.det(C)
-        if not det > 0:
-            return "the matrix is singular or mirrors the field"
-        cond = np.linalg.cond(C)
-        if cond > MAX_CONDITION:
-            return "the matrix is ill conditioned ({:.1f})".format(cond)
-        unit = C / np.cbrt(det)
-        if np.abs(unit - np.eye(3)).max() > MAX_SOFT_IRON_DEVIATION:
-            return "the soft iron is implausible (entries far from identity)"
-        if np.linalg.norm(B) > MAX_HARD_IRON_G:
-            return "the hard iron is implausible ({:.2f} G)".format(np.linalg.norm(B))
-        radius = float(np.median(np.linalg.norm((raw_data.mag - B) @ C.T, axis=1)))
-        if not MIN_RADIUS_G <= radius <= MAX_RADIUS_G:
-            return "the compensated field radius {:.3f} G is implausible".format(radius)
-        return None
+        return implausible(*solution, raw=raw_data.mag)
 
     def _offsets_only(self, now, raw_data):
         from ..solver.fit import planar_offsets
@@ -699,6 +682,31 @@ class Calibration:
             "phase_seconds": {k: round(v, 3) for k, v in self.phase_seconds.items()},
             "notes": list(self.notes),
         }
+
+
+def implausible(C, B, raw=None):
+    """None when a raw-frame solution (Gauss) is a plausible hard and soft iron, else the reason.
+
+    With ``raw`` samples, the radius of the field they compensate to must be plausible too."""
+    C, B = np.asarray(C, float), np.asarray(B, float)
+    if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
+        return "not finite"
+    det = np.linalg.det(C)
+    if not det > 0:
+        return "the matrix is singular or mirrors the field"
+    cond = np.linalg.cond(C)
+    if cond > MAX_CONDITION:
+        return "the matrix is ill conditioned ({:.1f})".format(cond)
+    unit = C / np.cbrt(det)
+    if np.abs(unit - np.eye(3)).max() > MAX_SOFT_IRON_DEVIATION:
+        return "the soft iron is implausible (entries far from identity)"
+    if np.linalg.norm(B) > MAX_HARD_IRON_G:
+        return "the hard iron is implausible ({:.2f} G)".format(np.linalg.norm(B))
+    if raw is not None:
+        radius = float(np.median(np.linalg.norm((np.asarray(raw) - B) @ C.T, axis=1)))
+        if not MIN_RADIUS_G <= radius <= MAX_RADIUS_G:
+            return "the compensated field radius {:.3f} G is implausible".format(radius)
+    return None
 
 
 def heading_difference(a, b, dip_deg=60.0):

@@ -15,7 +15,7 @@ from .device import SimulatedVN100
 def simulate(seconds, rate=40, **options):
     options.setdefault("motion_start", "0")
     engine = SimulatedVN100(options)
-    output = {1: 0, 2: 1, 3: 1}[engine.generation] if engine.generation == 1 else 1
+    output = 0 if engine.generation == 1 else 1    # no compensation / register 23 only (identity)
     for text in ("WRG,44,0,{},5".format(output), "WRG,6,14", "WRG,7,{}".format(rate)):
         cmd, _, rest = text.partition(",")
         engine.receive(frame(cmd, rest.split(",")), 0.0)
