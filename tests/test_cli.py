@@ -45,7 +45,8 @@ def test_version_and_module_entry():
 
 def test_help_does_not_import_numpy():
     code = ("import sys\nfrom vnhost import cli\n"
-            "for args in (['--help'], ['info', '--help'], ['sim', '--help'], ['register', 'write', '--help']):\n"
+            "for args in (['--help'], ['info', '--help'], ['sim', '--help'], ['register', 'write', '--help'],\n"
+            "             ['check', '--help'], ['history', '--help'], ['plot', '--help'], ['history', '--state-dir', '/nonexistent']):\n"
             "    assert cli.main(args) == 0\n"
             "assert 'numpy' not in sys.modules, 'numpy imported'\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

@@ -21,6 +21,7 @@ Heavy modules (numpy, the simulator) are imported inside the commands that need 
 
 import json
 import logging
+import os
 import signal
 import sys
 
@@ -55,16 +56,6 @@ def exit_code(exc):
         if isinstance(exc, cls):
             return code
     return 1
-
-
-def _setup_logging(verbose, quiet):
-    level = logging.WARNING - 10 * verbose + 10 * quiet
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("vnhost: %(message)s"))
-    root = logging.getLogger("vnhost")
-    root.handlers[:] = [handler]
-    root.setLevel(max(logging.DEBUG, min(logging.CRITICAL, level)))
-    root.propagate = False
 
 
 def _raise_interrupted(signum, _frame):
@@ -113,6 +104,29 @@ def port_options(func):
     return func
 
 
+def state_dir_option(func):
+    return click.option("--state-dir", type=click.Path(file_okay=False), envvar="VNHOST_STATE_DIR", default=None,
+                        help="Where reports, their samples and backups are kept (env VNHOST_STATE_DIR; "
+                             "default ~/.local/share/vnhost).")(func)
+
+
+def _state_dir(value):
+    from .history import default_state_dir
+    return value or default_state_dir()
+
+
+def _keep(state_dir, kind, report, samples):
+    """Keep a report in the history; a failure to keep it is a warning, not the command's result."""
+    from .history import save
+    try:
+        path = save(state_dir, kind, report, samples)
+    except VnhostError as exc:
+        log.warning("%s", exc)
+        return None
+    log.info("report kept in %s", path)
+    return path
+
+
 def _open(port, baud):
     from .device import Device
     return Device.open(port, baud=baud)
@@ -124,7 +138,8 @@ def _open(port, baud):
 @click.option("-q", "--quiet", count=True, help="Fewer diagnostics on stderr.")
 def cli(verbose, quiet):
     """Hard- and soft-iron calibration of a VectorNav VN-100 magnetometer (AN012)."""
-    _setup_logging(verbose, quiet)
+    from .logs import setup
+    setup(verbose, quiet)
 
 
 @cli.command()
@@ -383,11 +398,12 @@ def verify(path, solution, max_norm_variation, as_json):
 @click.option("--allow-offsets-only", is_flag=True,
               help="On planar motion, calibrate the hard iron in the plane instead of refusing.")
 @click.option("--backup-dir", type=click.Path(file_okay=False), default=None,
-              help="Where backups go (default: ~/.local/share/vnhost/backups).")
+              help="Where backups go (default: STATE_DIR/backups).")
+@state_dir_option
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, writable=True), default=None,
               help="Also write the JSON report here.")
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
-              no_persist, dry_run, allow_offsets_only, backup_dir, report_path):
+              no_persist, dry_run, allow_offsets_only, backup_dir, state_dir, report_path):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
     Backs up, resets the on-board estimator, collects while the device is turned, validates,
@@ -403,11 +419,14 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
                       confirm=interactive)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
+    state_dir = _state_dir(state_dir)
+    backup_dir = backup_dir or os.path.join(state_dir, "backups")
     with _open(port, baud) as device:
         runner = Runner(device, options, backup_dir, ui, port=port)
         report = runner.run()
     if isinstance(ui, TerminalUI):
         ui.progress.done()
+    _keep(state_dir, "calibrate", report, runner.machine.collected)
     text = json.dumps(report, indent=2)
     if report_path:
         with open(report_path, "w") as f:
@@ -439,6 +458,101 @@ def _describe_report(r):
     lines.append("applied: {}, persisted: {}, backup: {}".format(r["applied"], r["persisted"], r["backup"]))
     lines += ["note: " + n for n in r["notes"]]
     return "\n".join(lines)
+
+
+@cli.command("check")
+@port_options
+@click.option("--seconds", type=Number(5.0), default=60.0, show_default=True,
+              help="How long to listen while the device moves.")
+@click.option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0, show_default=True,
+              help="Degraded past this half-range of the norm, percent (AN012: 1).")
+@click.option("--max-dip-spread", type=Number(0.0, low_open=True), default=0.5, show_default=True,
+              help="Degraded past this spread of the dip angle, degrees.")
+@click.option("--json", "as_json", is_flag=True, help="The report as JSON on stdout.")
+@state_dir_option
+def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, state_dir):
+    """Measure the calibration in place while the device moves; change nothing.
+
+    Exit 0 healthy, 65 degraded (recalibrate), 66 not enough motion to judge (a parked vehicle
+    is never reported healthy). The report is kept under the state directory for vnhost history.
+    """
+    from .check import check
+    from .ui import Progress
+    progress = Progress()
+    with _open(port, baud) as device:
+        def show(elapsed, mags):
+            from .solver.coverage import sweep_deg
+            progress.show(elapsed, "checking {:.0f}/{:.0f} s, {} samples, the field turned {:.0f} deg".format(
+                elapsed, seconds, len(mags), sweep_deg(mags[-2000:])))
+        try:
+            report, samples = check(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True)
+        finally:
+            progress.done()
+    _keep(_state_dir(state_dir), "check", report, samples)
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+    else:
+        click.echo("status: {}".format(report["status"]))
+        click.echo(report["message"])
+        v = report["verification"]
+        if v:
+            click.echo("norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading bound {:.2f} deg".format(
+                v["norm_std_pct"], v["norm_half_range_pct"],
+                "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
+                "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"], v["heading_error_bound_deg"]))
+        if report.get("residual_hard_iron") is not None:
+            click.echo("residual hard iron: [{}] G".format("  ".join("%+.5f" % x for x in report["residual_hard_iron"])))
+        click.echo("samples: {} over {:.0f} s ({}); the field turned {:.0f} deg".format(
+            report["samples"], report["seconds"], report["source"], report["sweep_deg"]))
+    if report["status"] == "degraded":
+        raise RejectedError(report["message"])
+    if report["status"] == "not_enough_motion":
+        raise NotEnoughDataError(report["message"])
+
+
+@cli.command()
+@state_dir_option
+@click.option("--serial", default=None, help="Only this sensor (serial number).")
+@click.option("--last", type=Number(1, integer=True), default=20, show_default=True,
+              help="Show at most this many reports per sensor.")
+@click.option("--json", "as_json", is_flag=True, help="The rows as JSON on stdout.")
+def history(state_dir, serial, last, as_json):
+    """The trend of hard iron, norm spread and heading bound per sensor, with drift flagged."""
+    from .history import by_serial, load, trend
+    state_dir = _state_dir(state_dir)
+    groups = {s: trend(records) for s, records in by_serial(load(state_dir, serial)).items()}
+    if as_json:
+        click.echo(json.dumps({s: rows[-last:] for s, rows in groups.items()}, indent=2))
+        return
+    if not groups:
+        log.warning("no reports kept under %s (vnhost calibrate and vnhost check keep them)", state_dir)
+        return
+    for s, rows in groups.items():
+        flagged = [r for r in rows if r["flags"]]
+        click.echo("sensor {}: {} reports, {} flagged".format(s, len(rows), len(flagged)))
+        click.echo("  {:<20} {:<9} {:<17} {:>10} {:>8} {:>9}  {}".format(
+            "time (UTC)", "kind", "status", "hard iron", "norm", "heading", "drift"))
+        for r in rows[-last:]:
+            click.echo("  {:<20} {:<9} {:<17} {:>10} {:>8} {:>9}  {}".format(
+                (r["time"] or "?")[:19].replace("T", " "), r["kind"], r["status"] or "?",
+                "-" if r["hard_iron_mG"] is None else "%.1f mG" % r["hard_iron_mG"],
+                "-" if r["norm_half_range_pct"] is None else "%.2f %%" % r["norm_half_range_pct"],
+                "-" if r["heading_error_bound_deg"] is None else "%.2f deg" % r["heading_error_bound_deg"],
+                "; ".join(r["flags"])))
+        if rows[-1]["flags"]:
+            click.echo("  latest: {}".format("; ".join(rows[-1]["flags"])))
+
+
+@cli.command()
+@click.argument("path", metavar="FILE_OR_REPORT", type=click.Path(exists=True, dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True), required=True,
+              help="The PNG to write.")
+def plot(path, output):
+    """Draw AN012's figures 1-4 for a sample file or a kept report: raw and compensated samples in
+    3-D with the fitted sphere, the norm before and after, the coverage map (needs vnhost[plot])."""
+    from .plot import draw
+    draw(path, output)
+    click.echo("wrote {}".format(output))
 
 
 @cli.command()
@@ -523,6 +637,12 @@ def sim(truth_out, **options):
                 f.write("\n")
 
 
+def _ensure_logging():
+    if not log.handlers:  # failed before the group's callback ran
+        from .logs import setup
+        setup()
+
+
 def main(argv=None):
     """Entry point of the console script: runs the CLI and maps failures to exit codes."""
     signal.signal(signal.SIGTERM, _raise_interrupted)
@@ -531,16 +651,19 @@ def main(argv=None):
     except click.exceptions.Exit as exc:  # click 7 raises it from --version/--help
         return exc.exit_code
     except click.exceptions.Abort:
-        click.echo("vnhost: interrupted", err=True)
+        _ensure_logging()
+        log.error("interrupted")
         return EXIT_SIGNAL[signal.SIGINT]
     except click.ClickException as exc:
         exc.show()
         return EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code
     except KeyboardInterrupt:
-        click.echo("vnhost: interrupted", err=True)
+        _ensure_logging()
+        log.error("interrupted")
         return EXIT_SIGNAL[signal.SIGINT]
     except VnhostError as exc:
-        click.echo("vnhost: error: {}".format(exc), err=True)
+        _ensure_logging()
+        log.error("%s", exc)
         return exit_code(exc)
     except BrokenPipeError:
         return EXIT_OK

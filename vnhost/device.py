@@ -125,7 +125,7 @@ class Device:
         garbled = False
         for i, rate in enumerate(rates):
             if i:
-                log.info("no answer at %d baud, trying %d", rates[i - 1], rate)
+                log.debug("no answer at %d baud, trying %d", rates[i - 1], rate)
                 self._set_port_baud(rate)
             try:
                 self.transact("RRG", [1], retries=1)
@@ -210,7 +210,7 @@ class Device:
                         continue
                     if code == 3:
                         checksum_errors += 1
-                        log.info("device saw a bad checksum in %s; retransmitting", describe)
+                        log.debug("device saw a bad checksum in %s; retransmitting", describe)
                         break
                     self._mark_stale(key, sent - 1)
                     raise DeviceError(code, describe)

@@ -12,7 +12,8 @@ log = logging.getLogger("vnhost")
 
 
 class Progress:
-    """Progress on stderr: one line rewritten in place at a terminal, else a line every few seconds."""
+    """Progress on stderr: one line rewritten in place at a terminal, else a log line every few
+    seconds (so that under systemd it carries its journald priority)."""
 
     EVERY = 5.0
 
@@ -23,6 +24,8 @@ class Progress:
         self._width = 0
 
     def show(self, elapsed, text):
+        if not log.isEnabledFor(logging.INFO):  # -q
+            return
         if self.tty:
             line = text.ljust(self._width)
             self._width = len(text)
@@ -30,8 +33,7 @@ class Progress:
             self.stream.flush()
         elif self._last is None or elapsed - self._last >= self.EVERY:
             self._last = elapsed
-            self.stream.write("vnhost: " + text + "\n")
-            self.stream.flush()
+            log.info("%s", text)
 
     def done(self):
         """End the line being rewritten, so that what follows starts on a line of its own."""
@@ -114,18 +116,15 @@ class TerminalUI:
 
 
 class LogUI:
-    """Nobody at the keyboard: progress lines on stderr, a few seconds apart; no prompts (-q: none)."""
+    """Nobody at the keyboard: log lines, a few seconds apart; no prompts (-q: none)."""
 
     def __init__(self):
         self.progress = Progress(sys.stderr)
         self.progress.tty = False
-        self.quiet = log.getEffectiveLevel() > logging.WARNING
 
     def event(self, machine, phase, what):
-        if self.quiet:
-            return
         if what.startswith("phase "):
-            sys.stderr.write("vnhost: {} ({} %)\n".format(what, machine.progress))
+            log.info("%s (%d %%)", what, machine.progress)
         elif what == "coverage":
             self.progress.show(len(machine.samples) / 40.0, live_line(machine))
 

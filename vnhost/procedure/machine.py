@@ -50,6 +50,7 @@ REG47_STABLE_SECONDS = 4.0    # ...over this long
 FIT_EVERY_SECONDS = 3.0       # host fit cadence while collecting
 QUICK_FIT_SAMPLES = 800       # at most this many samples in a fit while collecting
 VERIFY_SECONDS = 12.0         # fresh data for verification
+MIN_SOLVE_SAMPLES = 30        # no solution, on-board or host, is taken from fewer samples
 MIN_VERIFY_GRID_PCT = 15.0    # verification needs the device to move through this much of the sphere
 ROTATION_TOLERANCE_DEG = 0.2  # a gravity rotation smaller than this is not worth composing
 DEFAULT_MAX_DIP_SPREAD_DEG = 0.5
@@ -113,6 +114,7 @@ class Calibration:
         self.applied = False
         self.persisted = False
         self.samples = []             # (t, mag, accel, gyro) during collection
+        self.collected = None         # Samples of the raw field collected, once solved (for the history)
         self.reg47_history = []       # (t, flat values)
         self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
         self.predicted = math.inf
@@ -398,7 +400,13 @@ class Calibration:
         from ..solver.align import align
         self._enter("solve", now)
         data = self._arrays()
-        raw_data = self._raw_samples(data)
+        raw_data = self.collected = self._raw_samples(data)
+        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
+        turned = sweep_deg(data.mag)
+        if len(raw_data) < MIN_SOLVE_SAMPLES or turned < MIN_SWEEP_DEG:
+            raise Failure("not_enough_motion", "not enough motion to calibrate: {} samples, the field turned {:.0f} "
+                          "deg in the device's frame (at least {} samples and {:.0f} deg); nothing was applied".format(
+                              len(raw_data), turned, MIN_SOLVE_SAMPLES, MIN_SWEEP_DEG), NotEnoughDataError)
         host_error = None
         if self.host is None:
             host_error = getattr(self, "_host_refusal", None) or RejectedError("not enough data for a host fit")

@@ -16,7 +16,7 @@ from collections import deque
 import numpy as np
 
 from ..protocol import ASYNC_RATES, ASYNC_TYPES, BAUD_RATES, checksum8, crc16
-from ..registers import HSI_OUTPUT_WIRE, REGISTERS, firmware_generation
+from ..registers import HSI_MODE_WIRE, HSI_OUTPUT_WIRE, REGISTERS, HsiMode, HsiOutput, firmware_generation
 from .estimator import TICK, OnboardEstimator
 from .motion import make_motion
 from .options import from_mapping
@@ -111,7 +111,7 @@ class SimulatedVN100:
     # ---- state ---------------------------------------------------------------------------------
 
     def _factory_registers(self):
-        return {
+        flash = {
             5: [115200], 6: [14], 7: [40],
             21: [1.0, 0.0, 1.8, 0.0, 0.0, -9.793746],
             23: list(_IDENTITY12),
@@ -119,6 +119,13 @@ class SimulatedVN100:
             44: list(self.profile.reg44),
             47: list(_IDENTITY12),
         }
+        if self.options["calibrated"]:  # calibrated earlier: register 23 holds the solution of then
+            C, B = self.truth.true_solution
+            B = B - np.array(self.options["drift"])
+            flash[23] = [float(v) for v in C.ravel()] + [float(v) for v in B]
+            flash[44] = [HSI_MODE_WIRE[self.generation][HsiMode.OFF],
+                         HSI_OUTPUT_WIRE[self.generation][HsiOutput.REGISTER_23], flash[44][2]]
+        return flash
 
     @property
     def baud(self):

@@ -69,13 +69,13 @@ def _start(text):
     return value
 
 
-def _vector(count):
+def _vector(count, seeded=True):
     def parse(text):
-        if str(text).lower() == "seed":
+        if seeded and str(text).lower() == "seed":
             return "seed"
         values = [float(v) for v in str(text).replace(" ", "").split(",")]
         if len(values) != count:
-            raise ValueError("{} comma-separated numbers, or seed".format(count))
+            raise ValueError("{} comma-separated numbers{}".format(count, ", or seed" if seeded else ""))
         if not all(math.isfinite(v) for v in values):
             raise ValueError("finite numbers")
         return tuple(values)
@@ -125,6 +125,10 @@ OPTIONS = (
     Option("dip", lambda t: _bounded(t, -90, 90), 60.0, "dip (inclination) angle, degrees"),
     Option("hard_iron", _vector(3), "seed", "true hard iron x,y,z in Gauss, or seed"),
     Option("soft_iron", _vector(9), "seed", "true soft iron, 9 values row-major, or seed"),
+    Option("calibrated", _flag, False,
+           "start calibrated: register 23 holds the true solution, HSIMode off, HSIOutput register 23 only"),
+    Option("drift", _vector(3, seeded=False), (0.0, 0.0, 0.0),
+           "with calibrated: how far the hard iron moved since, x,y,z in Gauss"),
     Option("noise", _nonnegative, 0.001, "magnetometer noise per axis, Gauss (1 sigma)"),
     Option("dc_bias", _nonnegative, 0.0, "a DC bias (MB_DC) stepping on and off, Gauss"),
     Option("dc_period", _positive, 10.0, "seconds the DC bias stays on, then off"),

@@ -8,6 +8,7 @@ larger than the field would otherwise leave bins that can never fill.
 
 import numpy as np
 
+MIN_SWEEP_DEG = 30.0   # the field must turn this far in the device's frame before data can judge a calibration
 GRID_BANDS = 10
 GRID_SECTORS = 10
 AXES = ("X", "Y", "Z")
@@ -97,3 +98,14 @@ def plane_axis(U):
     if w[0] < PLANAR_SPREAD ** 2 and w[1] > 0.3 * w[2]:
         return V[:, 0]
     return None
+
+
+def sweep_deg(X):
+    """The angle through which the field's direction moved: the diameter of the directions' spread."""
+    X = np.asarray(X, float)
+    if len(X) < 2:
+        return 0.0
+    U = X / np.linalg.norm(X, axis=1)[:, None]
+    far = U[np.argmin(U @ U.mean(axis=0))]       # the direction farthest from the mean
+    other = U[np.argmin(U @ far)]                 # and the one farthest from that
+    return float(np.degrees(np.arccos(np.clip(far @ other, -1.0, 1.0))))

@@ -1,0 +1,150 @@
+#!/usr/bin/env bash
+# Install vnhost on a Raspberry Pi (or any Debian-like system): a virtual environment, the package,
+# the systemd units (or a cron job), an environment file with the port. Idempotent: a second run
+# changes only what differs. Run from a clone, as root:
+#
+#   sudo scripts/install.sh --port /dev/serial/by-id/usb-FTDI_..._if00-port0
+#   sudo scripts/install.sh --dry-run          # print what it would do, do nothing
+#   sudo scripts/install.sh --uninstall        # remove the units, the cron job and the venv
+#
+# --prefix DIR installs into DIR (DIR/opt/vnhost, DIR/etc/...) and touches nothing outside it: no
+# user is created and systemctl is not called (they are printed instead). The tests use that.
+set -euo pipefail
+
+usage() {
+    cat <<'EOF'
+usage: install.sh [options]
+  --port PORT        serial device for /etc/default/vnhost (default: /dev/ttyUSB0; kept if the file exists)
+  --user NAME        system user the units run as, added to dialout (default: vnhost)
+  --prefix DIR       install under DIR instead of / (no user, no systemctl)
+  --python PY        interpreter for the virtual environment (default: python3)
+  --source DIR       what to pip install (default: the clone this script is in)
+  --cron             install the cron job instead of the systemd timers
+  --calibrate-timer  also enable the weekly unattended calibration timer
+  --dry-run          print what would be done, change nothing
+  --uninstall        remove what install put there (keeps /var/lib/vnhost and /etc/default/vnhost)
+  -h, --help         this text
+EOF
+}
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+port="/dev/ttyUSB0"; user="vnhost"; prefix="/"; python="python3"; source_dir="$(dirname "$here")"
+cron=0; calibrate_timer=0; dry_run=0; uninstall=0
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --port) port="$2"; shift 2 ;;
+        --user) user="$2"; shift 2 ;;
+        --prefix) prefix="$2"; shift 2 ;;
+        --python) python="$2"; shift 2 ;;
+        --source) source_dir="$2"; shift 2 ;;
+        --cron) cron=1; shift ;;
+        --calibrate-timer) calibrate_timer=1; shift ;;
+        --dry-run) dry_run=1; shift ;;
+        --uninstall) uninstall=1; shift ;;
+        -h|--help) usage; exit 0 ;;
+        *) echo "install.sh: unknown option $1" >&2; usage >&2; exit 2 ;;
+    esac
+done
+
+root="${prefix%/}"                       # "" for /
+system=0; [ -z "$root" ] && system=1     # touching the real system: users, systemctl
+venv="$root/opt/vnhost/venv"
+vnhost="$venv/bin/vnhost"
+units="$root/etc/systemd/system"
+env_file="$root/etc/default/vnhost"
+cron_file="$root/etc/cron.d/vnhost"
+state_dir="$root/var/lib/vnhost"
+
+if [ "$system" = 1 ] && [ "$dry_run" = 0 ] && [ "$(id -u)" != 0 ]; then
+    echo "install.sh: run as root (sudo), or give --prefix DIR, or --dry-run" >&2
+    exit 1
+fi
+
+say() { echo "install.sh: $*"; }
+run() {  # a command that changes something: printed under --dry-run, run otherwise
+    if [ "$dry_run" = 1 ]; then echo "would run: $*"; else "$@"; fi
+}
+system_run() {  # a command that changes the system outside the prefix
+    if [ "$system" = 1 ]; then run "$@"; else echo "skipped (--prefix): $*"; fi
+}
+put() {  # put FILE < content: write only if different (idempotent)
+    local target="$1" content
+    content="$(cat)"
+    if [ -f "$target" ] && [ "$(cat "$target")" = "$content" ]; then
+        say "unchanged $target"; return
+    fi
+    if [ "$dry_run" = 1 ]; then echo "would write: $target"; return; fi
+    mkdir -p "$(dirname "$target")"
+    printf '%s\n' "$content" > "$target.tmp" && mv "$target.tmp" "$target"
+    say "wrote $target"
+}
+remove() {
+    if [ -e "$1" ]; then run rm -rf "$1"; [ "$dry_run" = 1 ] || say "removed $1"; fi
+}
+render() {  # the template with its placeholders filled
+    sed -e "s|@USER@|$user|g" -e "s|@VNHOST@|$vnhost|g" -e "s|@ENV_FILE@|$env_file|g" -e "s|@PORT@|$port|g" "$1"
+}
+have_systemctl() { [ "$system" = 1 ] && command -v systemctl >/dev/null 2>&1; }
+
+timers="vnhost-check.timer"
+[ "$calibrate_timer" = 1 ] && timers="$timers vnhost-calibrate.timer"
+
+if [ "$uninstall" = 1 ]; then
+    if have_systemctl; then
+        run systemctl disable --now vnhost-check.timer vnhost-calibrate.timer 2>/dev/null || true
+    fi
+    for unit in vnhost-calibrate.service vnhost-calibrate.timer vnhost-check.service vnhost-check.timer; do
+        remove "$units/$unit"
+    done
+    have_systemctl && run systemctl daemon-reload
+    remove "$cron_file"
+    remove "$root/opt/vnhost"
+    say "kept $env_file and $state_dir (reports, backups): remove them by hand if they are not wanted"
+    exit 0
+fi
+
+# 1. the user the units run as, in dialout (owner of the serial ports)
+if getent passwd "$user" >/dev/null 2>&1; then
+    if ! id -nG "$user" | tr ' ' '\n' | grep -qx dialout; then
+        system_run usermod -aG dialout "$user"
+    fi
+else
+    system_run useradd --system --home-dir /var/lib/vnhost --no-create-home --shell /usr/sbin/nologin \
+        --groups dialout "$user"
+fi
+
+# 2. the virtual environment (Bookworm refuses pip outside one) and vnhost in it
+if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c "import sys" >/dev/null 2>&1; then
+    say "virtual environment $venv exists"
+else
+    run mkdir -p "$(dirname "$venv")"
+    run "$python" -m venv "$venv"
+fi
+run "$venv/bin/pip" install -q --upgrade "$source_dir"
+
+# 3. the environment file (never overwritten: it holds the user's port)
+if [ -f "$env_file" ]; then
+    say "kept $env_file"
+else
+    render "$here/vnhost.env.in" | put "$env_file"
+fi
+
+# 4. the units, or the cron job
+if [ "$cron" = 1 ]; then
+    render "$here/vnhost.cron.in" | put "$cron_file"
+    run mkdir -p "$state_dir"
+    system_run chown "$user" "$state_dir"
+else
+    render "$here/systemd/vnhost-calibrate.service.in" | put "$units/vnhost-calibrate.service"
+    render "$here/systemd/vnhost-check.service.in" | put "$units/vnhost-check.service"
+    put "$units/vnhost-calibrate.timer" < "$here/systemd/vnhost-calibrate.timer"
+    put "$units/vnhost-check.timer" < "$here/systemd/vnhost-check.timer"
+    if have_systemctl; then
+        run systemctl daemon-reload
+        # shellcheck disable=SC2086
+        run systemctl enable --now $timers
+    else
+        echo "skipped (no systemctl or --prefix): systemctl daemon-reload; systemctl enable --now $timers"
+    fi
+fi
+say "done: $vnhost ($( [ "$dry_run" = 1 ] && echo "dry run" || "$vnhost" --version 2>/dev/null || echo "not runnable"))"

@@ -1,0 +1,122 @@
+"""Health check: how good is the calibration in place, judged from the output while the device moves.
+
+Nothing is written: the check reads registers 23, 44 and 47 for the record, then listens to the
+magnetometer as the device outputs it (compensated by whatever calibration is in place) and measures
+it with the verification metrics of ``vnhost.solver.metrics``: the norm's spread, the dip angle's
+spread, the heading error those allow. Where the asynchronous output carries no magnetometer, the
+check polls register 20 instead (a read changes nothing either).
+
+The verdict, in this order:
+
+- ``not_enough_motion``: the field direction, in the device's frame, moved through less than
+  ``MIN_SWEEP_DEG`` (a parked vehicle). A still device has a flat norm whatever its calibration, so
+  this is never reported as healthy;
+- ``degraded``: the norm's half-range or the dip's spread is past its limit;
+- ``healthy`` otherwise.
+
+With enough coverage the residual hard iron (the centre of a sphere through the compensated output)
+is reported too: it is what drift looks like, and ``vnhost history`` follows it.
+"""
+
+import math
+
+import numpy as np
+
+from .errors import NoResponseError
+from .solver.coverage import MIN_SWEEP_DEG, sweep_deg
+from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagAccelRates,
+                        MagCalControl, MagCompensation)
+
+MIN_SAMPLES = 50             # samples needed, besides MIN_SWEEP_DEG of turning, to judge
+MIN_RESIDUAL_GRID_PCT = 15.0  # coverage of the 100-cell grid for a sphere fit of the residual hard iron
+COMPENSATED_ASYNC_TYPES = {8, 10, 13, 14}  # QMR, MAG, MAR, YMR: "mag" as compensated (VNIMU's is not)
+POLL_INTERVAL = 0.02         # seconds between reads of register 20 when polling
+
+
+def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5):
+    """The check's verdict and figures for ``samples`` of the compensated output (a dict)."""
+    from .solver.coverage import coverage
+    from .solver.ellipsoid import sphere_seed
+    from .solver.metrics import verify
+    X = np.asarray(samples.mag, float)
+    out = {"samples": int(len(X)), "sweep_deg": sweep_deg(X), "verification": None, "coverage": None,
+           "residual_hard_iron": None,
+           "limits": {"max_norm_variation_pct": max_norm_variation, "max_dip_spread_deg": max_dip_spread,
+                      "min_sweep_deg": MIN_SWEEP_DEG}}
+    if len(X) < MIN_SAMPLES or out["sweep_deg"] < MIN_SWEEP_DEG:
+        out.update(status="not_enough_motion", message=(
+            "not enough motion to judge the calibration: the field turned {:.1f} deg in the device's frame "
+            "over {} samples (at least {:.0f} deg and {} samples are needed); turn or drive the device "
+            "during the check".format(out["sweep_deg"], len(X), MIN_SWEEP_DEG, MIN_SAMPLES)))
+        return out
+    m = verify(samples, max_norm_variation=max_norm_variation)
+    out["verification"] = {k: m[k] for k in ("norm_std_pct", "norm_half_range_pct", "dip_deg", "dip_spread_deg",
+                                             "heading_error_bound_deg")}
+    cov = coverage(X, np.zeros(3))
+    out["coverage"] = {"bins_filled": cov["bins_filled"], "grid_filled_pct": cov["grid_filled_pct"]}
+    if cov["grid_filled_pct"] >= MIN_RESIDUAL_GRID_PCT:
+        out["residual_hard_iron"] = [float(v) for v in sphere_seed(X)[0]]
+    problems = []
+    if m["norm_half_range_pct"] >= max_norm_variation:
+        problems.append("the norm varies by {:.2f} % (half-range), limit {} %".format(
+            m["norm_half_range_pct"], max_norm_variation))
+    if m["dip_spread_deg"] is not None and m["dip_spread_deg"] >= max_dip_spread:
+        problems.append("the dip angle spreads by {:.2f} deg, limit {} deg".format(m["dip_spread_deg"], max_dip_spread))
+    if problems:
+        out.update(status="degraded", message="the calibration has degraded: " + "; ".join(problems) +
+                   " (heading error up to {:.1f} deg); recalibrate".format(m["heading_error_bound_deg"]))
+    else:
+        out.update(status="healthy", message="healthy: the norm varies by {:.2f} % (half-range), heading error "
+                   "bound {:.2f} deg".format(m["norm_half_range_pct"], m["heading_error_bound_deg"]))
+    return out
+
+
+def listen(device, seconds, progress=None):
+    """Samples of the output as it is, for ``seconds`` of the device's clock; nothing is written."""
+    from .record import collect
+    from .solver.data import Samples
+    ador = device.read_register(AsyncDataOutputType).ador
+    rate = device.read_register(AsyncDataOutputFrequency).rate
+    if ador in COMPENSATED_ASYNC_TYPES and rate:
+        t, mag, accel, gyro = collect(device, seconds, progress)
+        return Samples(mag, t, accel, gyro, units="G"), "asynchronous output (register 6 = {}, {} Hz)".format(ador, rate)
+    return _poll(device, seconds, progress), "polling register 20 (the asynchronous output carries no " \
+                                             "compensated magnetometer)"
+
+
+def _poll(device, seconds, progress):
+    from .solver.data import Samples
+    clock = device.clock
+    start = clock.now()
+    t, mag, accel, gyro = [], [], [], []
+    last = start
+    while clock.now() - start < seconds:
+        value = device.read_register(MagAccelRates)
+        t.append(clock.now() - start)
+        mag.append(value.mag)
+        accel.append(value.accel)
+        gyro.append(value.gyro)
+        if progress is not None and clock.now() - last >= 0.5:
+            last = clock.now()
+            progress(clock.now() - start, mag)
+        clock.sleep(POLL_INTERVAL)
+    if not mag:
+        raise NoResponseError("no magnetometer readings")
+    return Samples(np.array(mag, float), np.array(t, float), np.array(accel, float), np.array(gyro, float),
+                   units="G")
+
+
+def check(device, seconds=60.0, max_norm_variation=1.0, max_dip_spread=0.5, progress=None, with_samples=False):
+    """Run the health check on an open device; returns the report (a dict), and with
+    ``with_samples`` the samples too. Changes nothing."""
+    info = device.info or device.identify()
+    registers = {str(cls.id): device.read_register(cls).to_dict()
+                 for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
+    samples, source = listen(device, seconds, progress)
+    out = judge(samples, max_norm_variation, max_dip_spread)
+    out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
+               seconds=float(seconds), source=source, registers=registers)
+    if out["verification"] and out["residual_hard_iron"] is not None:
+        out["residual_hard_iron_pct"] = 100.0 * math.sqrt(sum(v * v for v in out["residual_hard_iron"])) / max(
+            1e-12, float(np.median(np.linalg.norm(samples.mag, axis=1))))
+    return (out, samples) if with_samples else out

@@ -1,0 +1,89 @@
+"""Where diagnostics go and how they look: stderr, through the standard library's logging.
+
+Three looks, chosen from the environment:
+
+- under systemd (``JOURNAL_STREAM`` names stderr): each line starts with its journald priority,
+  ``<3>`` for errors down to ``<7>`` for debug, with no timestamp (journald adds its own) and no
+  colour;
+- at a terminal: ``vnhost: message``, warnings and errors in colour unless ``NO_COLOR`` is set
+  (https://no-color.org) or ``TERM`` is ``dumb``;
+- anywhere else (a pipe, cron's mail): ``vnhost: message``, plain.
+
+The level is INFO (progress lines included); each ``-v`` goes one level more verbose, each ``-q``
+one less: ``-q`` keeps warnings and errors, ``-qq`` errors only.
+"""
+
+import logging
+import os
+import sys
+
+#: syslog priorities as journald reads them from a line's "<N>" prefix (sd-daemon(3))
+JOURNAL_PRIORITY = {logging.CRITICAL: 2, logging.ERROR: 3, logging.WARNING: 4, logging.INFO: 6,
+                    logging.DEBUG: 7}
+COLOUR = {logging.CRITICAL: "\033[1;31m", logging.ERROR: "\033[31m", logging.WARNING: "\033[33m"}
+RESET = "\033[0m"
+
+
+def under_journald(stream=None):
+    """True when ``stream`` (stderr) is the stream systemd connected to the journal."""
+    value = os.environ.get("JOURNAL_STREAM", "")
+    device, _, inode = value.partition(":")
+    if not (device.isdigit() and inode.isdigit()):
+        return False
+    try:
+        st = os.fstat((stream or sys.stderr).fileno())
+    except (AttributeError, OSError, ValueError):
+        return False
+    return (st.st_dev, st.st_ino) == (int(device), int(inode))
+
+
+def use_colour(stream=None):
+    stream = stream or sys.stderr
+    if "NO_COLOR" in os.environ or os.environ.get("TERM") == "dumb":
+        return False
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):
+        return False
+
+
+class Formatter(logging.Formatter):
+    def __init__(self, journal=False, colour=False):
+        super().__init__("%(message)s")
+        self.journal, self.colour = journal, colour
+
+    def format(self, record):
+        text = super().format(record)
+        level = max(k for k in JOURNAL_PRIORITY if k <= max(record.levelno, logging.DEBUG))
+        prefix = "error: " if record.levelno >= logging.ERROR else (
+            "warning: " if record.levelno == logging.WARNING else "")
+        if self.journal:
+            return "\n".join("<{}>vnhost: {}{}".format(JOURNAL_PRIORITY[level], prefix, line)
+                             for line in text.splitlines() or [""])
+        if self.colour and level in COLOUR:
+            prefix = COLOUR[level] + prefix + RESET
+        return "vnhost: " + prefix + text
+
+
+class Handler(logging.StreamHandler):
+    """A stream handler that lets a signal through: the CLI turns SIGTERM into an exception, and
+    logging would otherwise swallow one raised while a line is being written."""
+
+    def handleError(self, record):
+        from .errors import Interrupted
+        if isinstance(sys.exc_info()[1], Interrupted):
+            raise sys.exc_info()[1]
+        super().handleError(record)
+
+
+def setup(verbose=0, quiet=0, stream=None):
+    """Configure the ``vnhost`` logger for a command-line run; returns the handler."""
+    stream = stream or sys.stderr
+    handler = Handler(stream)
+    handler.setFormatter(Formatter(journal=under_journald(stream), colour=use_colour(stream)))
+    root = logging.getLogger("vnhost")
+    root.handlers[:] = [handler]
+    level = logging.INFO - 10 * verbose + 10 * quiet
+    root.setLevel(max(logging.DEBUG, min(logging.CRITICAL, level)))
+    root.propagate = False
+    return handler
