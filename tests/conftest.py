@@ -54,3 +54,4 @@ def backend(request):
     for device in opened:
         device.close()
     stack.close()
+

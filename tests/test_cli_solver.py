@@ -85,8 +85,11 @@ def test_fit_reads_magneto_style_counts():
 def test_record_restores_the_registers_when_interrupted(signum, code):
     with SimProcess("--speed", "10") as sim:
         before = json.loads(vnhost("info", "--port", sim.path, "--json").stdout)
+        # as from a terminal: SIGINT at its default (a parent, or a shell's background job, may have
+        # it ignored, and an ignored signal stays ignored across exec)
         proc = subprocess.Popen([sys.executable, "-m", "vnhost", "record", "--port", sim.path, "--seconds", "600",
-                                 "-o", os.devnull], stderr=subprocess.PIPE, text=True)
+                                 "-o", os.devnull], stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         # wait until the recording has changed the output, then interrupt it
         deadline = time.monotonic() + 30
         line = ""

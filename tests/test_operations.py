@@ -383,3 +383,28 @@ def test_a_signal_raised_while_logging_is_not_swallowed():
             logging.getLogger("vnhost").info("a progress line")
     finally:
         logging.getLogger("vnhost").removeHandler(handler)
+
+
+def test_calibrate_ended_at_once_refuses_to_solve_and_restores(tmp_path):
+    from vnhost.device import Device
+    from vnhost.procedure.machine import Options
+    from vnhost.procedure.runner import calibrate
+
+    class EnterAtOnce:
+        collecting = False
+
+        def event(self, machine, phase, what):
+            self.collecting = phase == "collect"
+
+        def prompt(self, key, text):
+            return "enter"
+
+        def enter_pressed(self):
+            return self.collecting
+    with Device.open("vnsim://?speed=max&seed=4") as device:
+        engine = device.port.sim
+        before = {k: list(engine.regs[k]) for k in (23, 44)}
+        report = calibrate(device, Options(interactive=True, confirm=True), str(tmp_path), EnterAtOnce())
+        after = {k: list(engine.regs[k]) for k in (23, 44)}
+    assert report["status"] == "failed" and report["reason"] == "not_enough_motion"
+    assert not report["applied"] and after[23] == before[23]

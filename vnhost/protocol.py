@@ -107,18 +107,20 @@ def parse_packet(line):
     body, star, tail = line.rpartition(b"*")
     if not star:
         raise FramingError("no checksum in packet {!r}".format(_show(line)))
-    if tail.upper() in (b"XX", b"XXXX"):
-        kind = CHECKSUM_BYPASS
-    elif len(tail) == 2 and _HEX.match(tail):
+    size = len(tail)
+    value = int(tail, 16) if size in (2, 4) and tail.isalnum() and _HEX.match(tail) else None
+    if size == 2 and value is not None:
         kind = CHECKSUM_8
-        if int(tail, 16) != checksum8(body):
+        if value != checksum8(body):
             raise ChecksumError("bad checksum *{} (expected *{:02X}) in {!r}".format(
                 tail.decode(), checksum8(body), _show(line)))
-    elif len(tail) == 4 and _HEX.match(tail):
+    elif size == 4 and value is not None:
         kind = CHECKSUM_16
-        if int(tail, 16) != crc16(body):
+        if value != crc16(body):
             raise ChecksumError("bad CRC16 *{} (expected *{:04X}) in {!r}".format(
                 tail.decode(), crc16(body), _show(line)))
+    elif tail.upper() in (b"XX", b"XXXX"):
+        kind = CHECKSUM_BYPASS
     else:
         raise FramingError("malformed checksum {!r}".format(tail.decode()))
     parts = body.decode("ascii").split(",")
@@ -248,6 +250,18 @@ ASYNC_LAYOUT = {
 }
 
 _EXTRA = re.compile(r"[TS][0-9A-Fa-f]+\Z")
+_LAYOUT_SIZE = {cmd: sum(n for _, n in layout) for cmd, layout in ASYNC_LAYOUT.items()}
+
+
+def _numbers(fields):
+    """parse_float of every field. float() alone is the fast path: besides what parse_float takes it
+    accepts only underscores between digits, so a field with one goes the strict way."""
+    try:
+        if "_" not in "".join(fields):
+            return [float(f) for f in fields]
+    except ValueError:
+        pass
+    return [parse_float(f) for f in fields]
 
 AsyncMessage = namedtuple("AsyncMessage", "kind values time")
 AsyncMessage.__doc__ = """An asynchronous output line: ``kind`` is its header ('YMR'), ``values`` a
@@ -257,15 +271,25 @@ uncompensated), ``time`` when it was received on the reader's clock (None if unk
 
 def parse_async(packet, time=None):
     """Decode an asynchronous packet by its layout; raises ParseError on a wrong field count."""
-    fields = list(packet.fields)
+    fields = packet.fields
     values = {}
-    while fields and _EXTRA.match(fields[-1]):  # register 30 may append ,T<count> and ,S<status>
-        extra = fields.pop()
-        values["count" if extra[0] == "T" else "status"] = extra[1:]
+    if fields and fields[-1][:1] in ("T", "S") and _EXTRA.match(fields[-1]):
+        fields = list(fields)
+        while fields and _EXTRA.match(fields[-1]):  # register 30 may append ,T<count> and ,S<status>
+            extra = fields.pop()
+            values["count" if extra[0] == "T" else "status"] = extra[1:]
     layout = ASYNC_LAYOUT.get(packet.cmd)
     if layout is None:
         values["raw"] = tuple(fields)
         return AsyncMessage(packet.cmd, values, time)
+    if len(fields) != _LAYOUT_SIZE[packet.cmd]:
+        raise ParseError("VN{} has {} fields, expected {}".format(packet.cmd, len(fields), _LAYOUT_SIZE[packet.cmd]))
+    numbers = _numbers(fields)
+    i = 0
+    for name, n in layout:
+        values[name] = numbers[i] if n == 1 else tuple(numbers[i:i + n])
+        i += n
+    return AsyncMessage(packet.cmd, values, time)
     expected = sum(n for _, n in layout)
     if len(fields) != expected:
         raise ParseError("VN{} has {} fields, expected {}".format(packet.cmd, len(fields), expected))

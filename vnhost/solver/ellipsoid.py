@@ -73,6 +73,11 @@ def _jacobian(model, parts):
     return J
 
 
+def residuals(model, X, b, w, R0):
+    """||W (x - b)|| - R0 for every sample."""
+    return _residuals(model, X, b, w, R0)[0]
+
+
 def residuals_and_jacobian(model, X, b, w, R0):
     r, parts = _residuals(model, X, b, w, R0)
     return r, _jacobian(model, parts)

@@ -28,7 +28,7 @@ from ..errors import NotEnoughDataError, RejectedError
 from . import align as alignment
 from .coverage import AXES, coverage, directions, plane_axis
 from ..geometry import attitude_grid
-from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit, parameters, residuals_and_jacobian
+from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit, parameters, residuals
 
 MIN_SAMPLES = 12                 # below this no model is worth fitting
 MAX_DILUTION = 10.0              # a parameter 10x less certain than full-sphere data would make it
@@ -36,7 +36,7 @@ MAX_MISFIT = 1.5                 # a reduced model whose residuals are this much
                                  # fit's leaves soft iron in: its offsets would be biased
 HUBER_K = 1.345                  # Huber's constant: 95 % efficiency on Gaussian noise
 ROBUST_ROUNDS = 4                # Huber reweighting rounds
-ROBUST_SUBSET = 10000            # samples the early rounds look at, in a large recording
+ROBUST_SUBSET = 10000            # samples the seed and the robust rounds look at, in a large recording
 OUTLIER_SIGMAS = 5.0             # a sample this many robust sigmas off the surface is removed
 SEGMENT_SECONDS = 1.0            # time segments judged as a whole for disturbances
 SEGMENT_SIGMAS = 3.0             # a segment whose median residual is this far off is removed
@@ -81,7 +81,8 @@ class Solution:
 def _check_motion(X):
     if len(X) < MIN_SAMPLES:
         raise NotEnoughDataError("{} samples: at least {} are needed for a fit".format(len(X), MIN_SAMPLES))
-    spread = np.linalg.svd(X - X.mean(axis=0), compute_uv=False) / math.sqrt(len(X))
+    D = X - X.mean(axis=0)
+    spread = np.sqrt(np.maximum(np.linalg.eigvalsh(D.T @ D / len(X)), 0.0))[::-1]
     size = max(float(np.max(np.abs(X))), 1e-300)
     if spread[0] <= 1e-9 * size:
         raise NotEnoughDataError("the samples do not change: the device did not move")
@@ -97,15 +98,16 @@ def _robust_sigma(r):
 def _reject(samples, X, b0, W0, R0):
     """Huber-reweighted fit, then the samples and segments to remove. Returns (keep mask, removed)."""
     b, W = b0, W0
-    # the first rounds on an evenly spaced subset of a large recording, the last on all of it
-    step = max(1, len(X) // ROBUST_SUBSET)
-    for round_ in range(ROBUST_ROUNDS):
-        Xr = X if round_ == ROBUST_ROUNDS - 1 else X[::step]
-        r = residuals_and_jacobian(9, Xr, b, parameters(9, W), R0)[0]
+    # the rounds on an evenly spaced subset of a large recording; the residuals of all of it after
+    Xr = X[::max(1, len(X) // ROBUST_SUBSET)]
+    for _ in range(ROBUST_ROUNDS):
+        r = residuals(9, Xr, b, parameters(9, W), R0)
         s = _robust_sigma(r)
         a = np.abs(r) / (HUBER_K * s)
         weights = np.where(a <= 1, 1.0, 1.0 / np.maximum(a, 1e-300))
         b, W, r, _, _, _ = geometric_fit(9, Xr, b, W, R0, weights)
+    if len(Xr) < len(X):
+        r = residuals(9, X, b, parameters(9, W), R0)
     s = _robust_sigma(r)
     keep = np.abs(r) <= OUTLIER_SIGMAS * s
     outliers = int(np.sum(~keep))
@@ -173,7 +175,7 @@ def fit(samples, model="auto", dip_deg=None, robust=True):
     is still coming in)."""
     X = np.asarray(samples.mag, dtype=float)
     _check_motion(X)
-    b0, W0, R0 = algebraic_seed(X)
+    b0, W0, R0 = algebraic_seed(X[::max(1, len(X) // ROBUST_SUBSET)])
     if robust:
         keep, removed, b1, W1 = _reject(samples, X, b0, W0, R0)
     else:
