@@ -2,7 +2,10 @@
 
 Against a bare ``python -c "import numpy, serial, click"``: what vnhost adds to the libraries it
 cannot do without. Both are child processes measured by the kernel (``wait4``'s ``ru_maxrss``).
-Target: at most 1.5 times the baseline.
+Two cases: the simulator inside the calibrating process (``vnsim://``, the quick start: the process
+also carries the simulator and numpy.random), and the simulator in a process of its own on a
+pseudo-terminal (``vnhost sim``, real time, about a minute: the process is what a real VN-100 on a
+serial port would see; skipped with --quick). Target: at most 1.5 times the baseline.
 
     python bench/memory.py [--quick]
 """
@@ -30,9 +33,25 @@ def run(quick=False):
         ours, code = peak_kib([sys.executable, "-m", "vnhost", "calibrate", "--port", "vnsim://?speed=max",
                                "--yes", "--state-dir", state])
     base, _ = peak_kib([sys.executable, "-c", "import numpy, serial, click"])
-    return [common.Row(6, "calibrate, simulator", "{:.1f} MiB (exit {})".format(ours / 1024.0, code),
+    rows = [common.Row(6, "calibrate, vnsim:// in-process", "{:.1f} MiB (exit {})".format(ours / 1024.0, code),
                        "import numpy, serial, click {:.1f} MiB".format(base / 1024.0), ours / base,
                        "<= {} x".format(TARGET), ours / base <= TARGET)]
+    if not quick:
+        env = dict(os.environ, PYTHONPATH=os.path.dirname(common.HERE))
+        sim = subprocess.Popen([sys.executable, "-m", "vnhost", "sim", "--seed", "2"], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True, env=env)
+        try:
+            path = sim.stdout.readline().strip()
+            with tempfile.TemporaryDirectory() as state:
+                pty, code = peak_kib([sys.executable, "-m", "vnhost", "calibrate", "--port", path, "--yes",
+                                      "--state-dir", state])
+        finally:
+            sim.terminate()
+            sim.wait(timeout=10)
+        rows.append(common.Row(6, "calibrate, vnhost sim on a pty", "{:.1f} MiB (exit {})".format(pty / 1024.0, code),
+                               "import numpy, serial, click {:.1f} MiB".format(base / 1024.0), pty / base,
+                               "<= {} x".format(TARGET), pty / base <= TARGET))
+    return rows
 
 
 if __name__ == "__main__":

@@ -63,10 +63,11 @@ def test_spread_over_draws_reaches_the_cramer_rao_bound_at_full_coverage(n, sigm
     for _ in range(300 if n <= 300 else 150):
         samples, U = draw("full", n, sigma, rng)
         solution = fit(samples, model=9)
-        W = solution.C * solution.radius / R     # the spec's formulation: field radius known
+        W = solution.C * R / solution.radius     # the spec's formulation: field radius known
         estimates.append(np.concatenate([solution.B, np.diag(W), [W[0, 1], W[0, 2], W[1, 2]]]))
         bounds.append(crb(U, sigma))
-    spread = np.var(np.array(estimates), axis=0)
+    truth = np.concatenate([B_TRUE, np.diag(W_TRUE), [W_TRUE[0, 1], W_TRUE[0, 2], W_TRUE[1, 2]]])
+    spread = np.mean((np.array(estimates) - truth) ** 2, axis=0)   # about the truth: bias counts too
     bound = np.mean(np.array(bounds), axis=0)
     ratio_b = math.sqrt(np.mean(spread[:3] / bound[:3]))
     ratio_w = math.sqrt(np.mean(spread[3:] / bound[3:]))

@@ -20,7 +20,6 @@ Heavy modules (numpy, the simulator) are imported inside the commands that need 
 """
 
 import json
-import logging
 import os
 import signal
 import sys
@@ -45,7 +44,15 @@ EXIT_CODES = (
 )
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
-log = logging.getLogger("vnhost")
+class _Log:
+    """``logging.getLogger("vnhost")``, imported on first use: ``vnhost --help`` needs no logging."""
+
+    def __getattr__(self, name):
+        import logging
+        return getattr(logging.getLogger("vnhost"), name)
+
+
+log = _Log()
 
 
 def exit_code(exc):
@@ -132,7 +139,38 @@ def _open(port, baud):
     return Device.open(port, baud=baud)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """A group that builds some commands only when they are used: ``sim`` takes its options from
+    the simulator's table, which ``vnhost --help`` should not have to import."""
+
+    lazy = {}  # name -> (factory, short help)
+
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(self.lazy))
+
+    def get_command(self, ctx, name):
+        if name in self.lazy and name not in self.commands:
+            self.add_command(self.lazy[name][0](), name)
+        return super().get_command(ctx, name)
+
+    def format_commands(self, ctx, formatter):
+        names = self.list_commands(ctx)
+        limit = formatter.width - 6 - max(len(n) for n in names)
+        rows = []
+        for name in names:
+            if name in self.lazy and name not in self.commands:
+                text = self.lazy[name][1]
+                rows.append((name, text if len(text) <= limit else text[:max(limit - 3, 0)].rstrip() + "..."))
+                continue
+            command = self.get_command(ctx, name)
+            if command is not None and not getattr(command, "hidden", False):
+                rows.append((name, command.get_short_help_str(limit)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="vnhost")
 @click.option("-v", "--verbose", count=True, help="More diagnostics on stderr (repeat for debug).")
 @click.option("-q", "--quiet", count=True, help="Fewer diagnostics on stderr.")
@@ -601,15 +639,26 @@ def _sim_options(func):
     return func
 
 
-@cli.command()
-@_sim_options
-@click.option("--truth-out", type=click.Path(dir_okay=False, writable=True), default=None,
-              help="When stopping, write the true parameters and remaining error here (JSON).")
-def sim(truth_out, **options):
-    """Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line.
+SIM_HELP = "Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line."
+
+
+def _make_sim():
+    @click.command("sim", help=SIM_HELP + """
 
     Times in options are simulated seconds from the start. The simulator serves until SIGINT or
-    SIGTERM (exit 0), or until the simulated device is unplugged (close_at)."""
+    SIGTERM (exit 0), or until the simulated device is unplugged (close_at).""")
+    @_sim_options
+    @click.option("--truth-out", type=click.Path(dir_okay=False, writable=True), default=None,
+                  help="When stopping, write the true parameters and remaining error here (JSON).")
+    def command(truth_out, **options):
+        _serve_sim(truth_out, options)
+    return command
+
+
+cli.lazy["sim"] = (_make_sim, SIM_HELP)
+
+
+def _serve_sim(truth_out, options):
     from .sim.clock import make_clock
     from .sim.device import SimulatedVN100
     from .sim.options import from_mapping

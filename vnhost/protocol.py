@@ -38,14 +38,14 @@ def checksum8(data):
     n = len(data)
     if n == 0:
         return 0
-    # Fold the bytes as one integer in halves: far faster in CPython than a byte loop.
-    width = 1 << (n - 1).bit_length()
+    # Fold the bytes as one integer in halves: far faster in CPython than a byte loop. Bits above
+    # the half being folded may hold garbage; they never reach the low byte.
+    bits = 8 * (1 << (n - 1).bit_length())
     x = int.from_bytes(data, "little")
-    while width > 1:
-        width >>= 1
-        bits = 8 * width
-        x = (x >> bits) ^ (x & ((1 << bits) - 1))
-    return x
+    while bits > 8:
+        bits >>= 1
+        x ^= x >> bits
+    return x & 0xFF
 
 
 def _crc16_table():
@@ -150,15 +150,18 @@ class LineSplitter:
     def feed(self, data):
         """Add bytes; return the list of complete candidate packets they finish."""
         buf = self._pending + data if self._pending else data
-        pieces = re.split(rb"[\r\n]+", buf)
+        pieces = buf.replace(b"\r", b"\n").split(b"\n")
         tail = pieces.pop()
         out = []
         for piece in pieces:
-            start = piece.rfind(b"$")
-            if start < 0:
-                self.skipped_bytes += len(piece)
+            if not piece:
                 continue
-            self.skipped_bytes += start
+            start = piece.rfind(b"$")
+            if start:
+                if start < 0:
+                    self.skipped_bytes += len(piece)
+                    continue
+                self.skipped_bytes += start
             out.append(piece[start + 1:])
         if len(tail) > self._max_pending:
             start = tail.rfind(b"$")
@@ -258,7 +261,7 @@ def _numbers(fields):
     accepts only underscores between digits, so a field with one goes the strict way."""
     try:
         if "_" not in "".join(fields):
-            return [float(f) for f in fields]
+            return list(map(float, fields))
     except ValueError:
         pass
     return [parse_float(f) for f in fields]

@@ -44,6 +44,9 @@ MAX_HARD_IRON_G = 3.0
 MAX_SOFT_IRON_DEVIATION = 0.6  # |C - I| entries (det-1 gauge) beyond this are not a plausible soft iron
 CHECK_SECONDS = 2.0           # stream check before anything is written
 MIN_COLLECT_SECONDS = 8.0     # never judge coverage on less
+MIN_BINS_HOST = 6             # of AN012's 8 bins, before the host's prediction may end collection
+MIN_HOST_SECONDS = 16.0       # nor before this: over shorter runs the tilt errors that the gravity
+                              # alignment averages are too few for its prediction to be trusted
 TARGET_PREDICTED_DEG = 0.5    # collection may stop once the host fit predicts this (2 sigma, worst case)
 REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
 REG47_STABLE_SECONDS = 4.0    # ...over this long
@@ -341,11 +344,13 @@ class Calibration:
         if self.options.dry_run:  # nothing was reset: fit the raw field behind whatever the output carried
             data = self._raw_samples(data, quiet=True)
         step = 1 if final else max(1, len(data) // QUICK_FIT_SAMPLES)
+        everything = len(data)
         if step > 1:  # while collecting, an evenly spaced subset keeps each fit quick
             data = data.subset(np.arange(len(data)) % step == 0)
         try:
             self.host = fit(data, robust=final)
-            self.predicted = self.host.predicted_heading_error_deg
+            # the subset is spread like all the samples, so all of them would shrink the error by sqrt(N)
+            self.predicted = self.host.predicted_heading_error_deg * math.sqrt(len(data) / max(everything, 1))
             centre = self.host.B
         except VnhostError as exc:
             self.host, self.predicted = None, math.inf
@@ -374,12 +379,22 @@ class Calibration:
         """The completion rule: all 8 bins, and the data say enough for the solution to be written.
 
         The host solution is enough once its predicted heading error meets the target; the on-board
-        one once register 47 has stopped changing (writing it earlier would write a moving target)."""
-        if elapsed < MIN_COLLECT_SECONDS or self.coverage.get("bins_filled", 0) < 8:
+        one once register 47 has stopped changing (writing it earlier would write a moving target).
+        With ``--source auto`` whichever is ready first, and that is the one written. The host's
+        prediction comes from the information in the data, coverage included, so it may be met with
+        a bin or two of AN012's eight still empty (three turns about the axes can leave one so)."""
+        bins = self.coverage.get("bins_filled", 0)
+        if elapsed < MIN_COLLECT_SECONDS or bins < MIN_BINS_HOST:
             return False
+        host_ready = self.predicted <= TARGET_PREDICTED_DEG
         if self.options.dry_run or self.options.source == "host":
-            return self.predicted <= TARGET_PREDICTED_DEG
-        return self._reg47_stable(now)
+            return host_ready and elapsed >= MIN_HOST_SECONDS
+        if bins == 8 and self._reg47_stable(now):
+            return True
+        if self.options.source == "auto" and host_ready and elapsed >= MIN_HOST_SECONDS:
+            self._host_first = True
+            return True
+        return False
 
     def _stop(self, now):
         self._quick_fit(final=True)
@@ -423,7 +438,9 @@ class Calibration:
             if self.options.allow_offsets_only:
                 return self._offsets_only(now, raw_data)
             raise Failure("planar_motion", str(host_error))
-        if choice == "host" or (choice == "auto" and (reg47 is None or onboard_error)):
+        host_first = choice == "auto" and getattr(self, "_host_first", False) and host_error is None and \
+            self._invalid(self.host_raw, raw_data) is None
+        if choice == "host" or host_first or (choice == "auto" and (reg47 is None or onboard_error)):
             if host_error is not None:
                 raise Failure("host_fit_refused", str(host_error))
             problem = self._invalid(self.host_raw, raw_data)
@@ -431,6 +448,8 @@ class Calibration:
                 raise Failure("host_invalid", "the host solution fails validation: " + problem)
             self.solution, self.source = self.host_raw, "host"
             self.source_reason = ("asked for" if choice == "host" else
+                                  "the host fit met the target ({:.2f} deg predicted) before register 47 settled"
+                                  .format(self.host.predicted_heading_error_deg) if host_first else
                                   "the on-board solution failed validation: {}".format(onboard_error) if onboard_error
                                   else "dry run: no on-board solution")
         else:

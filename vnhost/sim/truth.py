@@ -10,7 +10,14 @@ import numpy as np
 
 from ..geometry import attitude_grid, compose, headings
 
-_ROTATIONS, _TILTS, _YAWS = attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0)
+_GRID = []
+
+
+def _grid():
+    """The attitudes errors are measured over (rotations, tilts, yaws), made on first use."""
+    if not _GRID:
+        _GRID.extend(attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0))
+    return _GRID
 
 
 def effective(reg23, reg44, reg47, generation):
@@ -38,15 +45,16 @@ class Truth:
 
     def raw_field(self):
         """Noise-free raw readings at every attitude of the grid, N x 3."""
-        body = np.einsum("nji,j->ni", _ROTATIONS, self.world.field_ned)
+        body = np.einsum("nji,j->ni", _grid()[0], self.world.field_ned)
         return body @ self.world.soft_iron.T + self.world.hard_iron
 
     def errors(self, C, B):
         """Heading error (worst, RMS; degrees) and norm spread (percent) of m_out = C (m_raw - B)."""
         C, B = np.asarray(C, float), np.asarray(B, float)
         out = (self.raw_field() - B) @ C.T
-        measured = headings(out, _TILTS)  # tilt-compensated with the true roll and pitch
-        err = np.degrees(np.angle(np.exp(1j * (measured - _YAWS))))
+        _, tilts, yaws = _grid()
+        measured = headings(out, tilts)  # tilt-compensated with the true roll and pitch
+        err = np.degrees(np.angle(np.exp(1j * (measured - yaws))))
         norms = np.linalg.norm(out, axis=1)
         median = float(np.median(norms))
         lo, hi = np.percentile(norms, [0.5, 99.5])
