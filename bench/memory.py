@@ -20,12 +20,24 @@ import common
 TARGET = 1.5
 
 
+# A child's peak resident set starts at its parent's size when it is forked, so the command is
+# started from a fresh, bare interpreter (a few MiB) rather than from this one (numpy, results).
+LAUNCHER = """import os, sys
+pid = os.fork()
+if pid == 0:
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
+    os.execvp(sys.argv[1], sys.argv[1:])
+_, status, usage = os.wait4(pid, 0)
+print(usage.ru_maxrss, os.WEXITSTATUS(status) if os.WIFEXITED(status) else -1)
+"""
+
+
 def peak_kib(command):
+    """(peak resident set in KiB, exit code) of ``command``."""
     env = dict(os.environ, PYTHONPATH=os.path.dirname(common.HERE))
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status) if hasattr(os, "waitstatus_to_exitcode") else status
-    return usage.ru_maxrss, proc.returncode
+    out = subprocess.run([sys.executable, "-S", "-c", LAUNCHER] + command, stdout=subprocess.PIPE,
+                         stderr=subprocess.DEVNULL, env=env, text=True, check=True).stdout.split()
+    return int(out[0]), int(out[1])
 
 
 def run(quick=False):

@@ -37,7 +37,9 @@ MAX_MISFIT = 1.5                 # a reduced model whose residuals are this much
 HUBER_K = 1.345                  # Huber's constant: 95 % efficiency on Gaussian noise
 ROBUST_ROUNDS = 4                # Huber reweighting rounds
 ROBUST_SUBSET = 10000            # samples the seed and the robust rounds look at, in a large recording
-OUTLIER_SIGMAS = 5.0             # a sample this many robust sigmas off the surface is removed
+OUTLIER_SIGMAS = 5.0             # a sample off the surface by more sigmas than this is removed, and
+OUTLIER_MARGIN = 2.5             # by more than this beyond the largest that Gaussian noise gives N
+                                 # samples (sqrt(2 ln N) sigmas; 5.9 in all for 300, 7.0 for 100,000)
 SEGMENT_SECONDS = 1.0            # time segments judged as a whole for disturbances
 SEGMENT_SIGMAS = 3.0             # a segment whose median residual is this far off is removed
 DEFAULT_DIP_DEG = 60.0           # for the heading prediction when nothing measured the dip
@@ -109,7 +111,13 @@ def _reject(samples, X, b0, W0, R0):
     if len(Xr) < len(X):
         r = residuals(9, X, b, parameters(9, W), R0)
     s = _robust_sigma(r)
-    keep = np.abs(r) <= OUTLIER_SIGMAS * s
+    limit = max(OUTLIER_SIGMAS, math.sqrt(2.0 * math.log(max(len(r), 2))) + OUTLIER_MARGIN)
+    flagged = np.abs(r) > limit * s
+    if np.any(flagged) and np.sum(~flagged) > 2:
+        # the median deviation varies by several percent from draw to draw; once the gross outliers
+        # are set aside, the standard deviation of the rest is the sharper measure of the noise
+        s = max(s, float(np.std(r[~flagged])))
+    keep = np.abs(r) <= limit * s
     outliers = int(np.sum(~keep))
     segments = []
     if samples.t is not None and len(samples.t) == len(X):
