@@ -19,7 +19,6 @@ Heavy modules (numpy, the simulator) are imported inside the commands that need 
 ``vnhost --help`` stays fast.
 """
 
-import json
 import os
 import signal
 import sys
@@ -43,6 +42,11 @@ EXIT_CODES = (
     (VnhostError, 1),
 )
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+def _json(value, indent=2):
+    import json   # here, not at the top: ``vnhost --help`` need not pay for it
+    return json.dumps(value, indent=indent)
+
 
 class _Log:
     """``logging.getLogger("vnhost")``, imported on first use: ``vnhost --help`` needs no logging."""
@@ -189,7 +193,7 @@ def info(port, baud, as_json):
     with _open(port, baud) as device:
         summary = device_summary(device)
     if as_json:
-        click.echo(json.dumps(summary, indent=2))
+        click.echo(_json(summary))
     else:
         from .report import format_summary
         click.echo(format_summary(summary, device.generation))
@@ -242,7 +246,7 @@ def register_write(port, baud, no_verify, as_json, reg, values):
 def _print_register(value, as_json):
     cls = type(value)
     if as_json:
-        click.echo(json.dumps({"id": cls.id, "name": cls.title, "values": value.to_dict()}, indent=2))
+        click.echo(_json({"id": cls.id, "name": cls.title, "values": value.to_dict()}))
         return
     click.echo("register {} ({})".format(cls.id, cls.title))
     for key, item in value.to_dict().items():
@@ -284,8 +288,8 @@ def stream(port, baud, seconds, as_json):
 def _print_async(message, start, as_json):
     t = None if message.time is None else round(message.time - start, 4)
     if as_json:
-        click.echo(json.dumps({"t": t, "type": message.kind, **{
-            k: list(v) if isinstance(v, tuple) else v for k, v in message.values.items()}}))
+        click.echo(_json({"t": t, "type": message.kind, **{
+            k: list(v) if isinstance(v, tuple) else v for k, v in message.values.items()}}, indent=None))
         return
     parts = []
     for key, value in message.values.items():
@@ -350,12 +354,12 @@ def fit(path, model, dip, fmt, as_json, output):
                  "source_file": path})
     if output:
         with open(output, "w") as f:
-            json.dump(data, f, indent=2)
+            f.write(_json(data))
             f.write("\n")
     for note in solution.notes:
         log.warning("%s", note)
     if as_json or fmt == "json":
-        click.echo(json.dumps(data, indent=2))
+        click.echo(_json(data))
     elif fmt:
         try:
             click.echo(render(solution.C, solution.B, solution.units, fmt))
@@ -402,7 +406,7 @@ def verify(path, solution, max_norm_variation, as_json):
         C, B, _ = load_solution(solution)
     result = measure(samples, C, B, max_norm_variation)
     if as_json:
-        click.echo(json.dumps(result, indent=2))
+        click.echo(_json(result))
     else:
         click.echo("samples: {}".format(result["samples"]))
         click.echo("norm: median {:.6g}, spread {:.2f} % (1 sigma), {:.2f} % (half-range)".format(
@@ -465,7 +469,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     if isinstance(ui, TerminalUI):
         ui.progress.done()
     _keep(state_dir, "calibrate", report, runner.machine.collected)
-    text = json.dumps(report, indent=2)
+    text = _json(report)
     if report_path:
         with open(report_path, "w") as f:
             f.write(text + "\n")
@@ -528,7 +532,7 @@ def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_js
             progress.done()
     _keep(_state_dir(state_dir), "check", report, samples)
     if as_json:
-        click.echo(json.dumps(report, indent=2))
+        click.echo(_json(report))
     else:
         click.echo("status: {}".format(report["status"]))
         click.echo(report["message"])
@@ -560,7 +564,7 @@ def history(state_dir, serial, last, as_json):
     state_dir = _state_dir(state_dir)
     groups = {s: trend(records) for s, records in by_serial(load(state_dir, serial)).items()}
     if as_json:
-        click.echo(json.dumps({s: rows[-last:] for s, rows in groups.items()}, indent=2))
+        click.echo(_json({s: rows[-last:] for s, rows in groups.items()}))
         return
     if not groups:
         log.warning("no reports kept under %s (vnhost calibrate and vnhost check keep them)", state_dir)
@@ -682,7 +686,7 @@ def _serve_sim(truth_out, options):
         server.close()
         if truth_out:
             with open(truth_out, "w") as f:
-                json.dump(engine.truth_report(), f, indent=2)
+                f.write(_json(engine.truth_report()))
                 f.write("\n")
 
 
