@@ -466,8 +466,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     with _open(port, baud) as device:
         runner = Runner(device, options, backup_dir, ui, port=port)
         report = runner.run()
-    if isinstance(ui, TerminalUI):
-        ui.progress.done()
+    ui.progress.done()
     _keep(state_dir, "calibrate", report, runner.machine.collected)
     text = _json(report)
     if report_path:

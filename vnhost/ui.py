@@ -116,14 +116,15 @@ class TerminalUI:
 
 
 class LogUI:
-    """Nobody at the keyboard: log lines, a few seconds apart; no prompts (-q: none)."""
+    """Nobody at the keyboard (or --yes): no prompts; the phases as log lines, coverage as a line
+    rewritten at a terminal or a log line every few seconds elsewhere (-q: none)."""
 
     def __init__(self):
         self.progress = Progress(sys.stderr)
-        self.progress.tty = False
 
     def event(self, machine, phase, what):
         if what.startswith("phase "):
+            self.progress.done()
             log.info("%s (%d %%)", what, machine.progress)
         elif what == "coverage":
             self.progress.show(len(machine.samples) / 40.0, live_line(machine))
