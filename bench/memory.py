@@ -10,6 +10,7 @@ serial port would see; skipped with --quick). Target: at most 1.5 times the base
     python bench/memory.py [--quick]
 """
 
+import compileall
 import os
 import subprocess
 import sys
@@ -33,14 +34,17 @@ print(usage.ru_maxrss, os.WEXITSTATUS(status) if os.WIFEXITED(status) else -1)
 
 
 def peak_kib(command):
-    """(peak resident set in KiB, exit code) of ``command``."""
+    """(peak resident set in KiB, exit code) of ``command``, with bytecode cached as pip leaves it
+    (compiling the sources at import would count the compiler's memory too)."""
     env = dict(os.environ, PYTHONPATH=os.path.dirname(common.HERE))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     out = subprocess.run([sys.executable, "-S", "-c", LAUNCHER] + command, stdout=subprocess.PIPE,
                          stderr=subprocess.DEVNULL, env=env, text=True, check=True).stdout.split()
     return int(out[0]), int(out[1])
 
 
 def run(quick=False):
+    compileall.compile_dir(os.path.join(os.path.dirname(common.HERE), "vnhost"), quiet=1)  # as pip does
     with tempfile.TemporaryDirectory() as state:
         ours, code = peak_kib([sys.executable, "-m", "vnhost", "calibrate", "--port", "vnsim://?speed=max",
                                "--yes", "--state-dir", state])
@@ -50,6 +54,7 @@ def run(quick=False):
                        "<= {} x".format(TARGET), ours / base <= TARGET)]
     if not quick:
         env = dict(os.environ, PYTHONPATH=os.path.dirname(common.HERE))
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
         sim = subprocess.Popen([sys.executable, "-m", "vnhost", "sim", "--seed", "2"], stdout=subprocess.PIPE,
                                stderr=subprocess.DEVNULL, text=True, env=env)
         try:
