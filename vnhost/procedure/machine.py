@@ -118,6 +118,7 @@ class Calibration:
         self.persisted = False
         self.samples = []             # (t, mag, accel, gyro) during collection
         self.collected = None         # Samples of the raw field collected, once solved (for the history)
+        self._host_first = False      # collection ended because the host fit was ready first
         self.reg47_history = []       # (t, flat values)
         self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
         self.predicted = math.inf
@@ -376,7 +377,7 @@ class Calibration:
         return min(bins, accuracy, elapsed / MIN_COLLECT_SECONDS)
 
     def _enough(self, now, elapsed):
-        """The completion rule: all 8 bins, and the data say enough for the solution to be written.
+        """The completion rule: the data say enough for a solution to be written.
 
         The host solution is enough once its predicted heading error meets the target; the on-board
         one once register 47 has stopped changing (writing it earlier would write a moving target).
@@ -438,7 +439,7 @@ class Calibration:
             if self.options.allow_offsets_only:
                 return self._offsets_only(now, raw_data)
             raise Failure("planar_motion", str(host_error))
-        host_first = choice == "auto" and getattr(self, "_host_first", False) and host_error is None and \
+        host_first = choice == "auto" and self._host_first and host_error is None and \
             self._invalid(self.host_raw, raw_data) is None
         if choice == "host" or host_first or (choice == "auto" and (reg47 is None or onboard_error)):
             if host_error is not None:
