@@ -108,7 +108,7 @@ def parse_packet(line):
     if not star:
         raise FramingError("no checksum in packet {!r}".format(_show(line)))
     size = len(tail)
-    value = int(tail, 16) if size in (2, 4) and tail.isalnum() and _HEX.match(tail) else None
+    value = int(tail, 16) if size in (2, 4) and _HEX.match(tail) else None
     if size == 2 and value is not None:
         kind = CHECKSUM_8
         if value != checksum8(body):
@@ -157,11 +157,10 @@ class LineSplitter:
             if not piece:
                 continue
             start = piece.rfind(b"$")
-            if start:
-                if start < 0:
-                    self.skipped_bytes += len(piece)
-                    continue
-                self.skipped_bytes += start
+            if start < 0:
+                self.skipped_bytes += len(piece)
+                continue
+            self.skipped_bytes += start
             out.append(piece[start + 1:])
         if len(tail) > self._max_pending:
             start = tail.rfind(b"$")
