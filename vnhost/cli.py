@@ -481,6 +481,13 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
         raise failure.kind(failure.message)
 
 
+def _describe_verification(v):
+    """One line of the verification metrics, as calibrate and check print them."""
+    return "norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading bound {:.2f} deg".format(
+        v["norm_std_pct"], v["norm_half_range_pct"], "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
+        "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"], v["heading_error_bound_deg"])
+
+
 def _describe_report(r):
     lines = ["status: {}{}".format(r["status"], " ({})".format(r["reason"]) if r["reason"] else ""),
              r["message"]]
@@ -488,11 +495,7 @@ def _describe_report(r):
         lines.append("source: {} ({})".format(r["source"], r["source_reason"]))
     v = r["verification"]
     if v:
-        lines.append("verification: norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading "
-                     "bound {:.2f} deg".format(v["norm_std_pct"], v["norm_half_range_pct"],
-                                               "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
-                                               "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"],
-                                               v["heading_error_bound_deg"]))
+        lines.append("verification: " + _describe_verification(v))
     if r["solution"]:
         lines.append("register 23: C = {} B = {}".format(
             [[round(x, 6) for x in row] for row in r["solution"]["C"]], [round(x, 6) for x in r["solution"]["B"]]))
@@ -537,10 +540,7 @@ def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_js
         click.echo(report["message"])
         v = report["verification"]
         if v:
-            click.echo("norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading bound {:.2f} deg".format(
-                v["norm_std_pct"], v["norm_half_range_pct"],
-                "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
-                "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"], v["heading_error_bound_deg"]))
+            click.echo(_describe_verification(v))
         if report.get("residual_hard_iron") is not None:
             click.echo("residual hard iron: [{}] G".format("  ".join("%+.5f" % x for x in report["residual_hard_iron"])))
         click.echo("samples: {} over {:.0f} s ({}); the field turned {:.0f} deg".format(

@@ -21,8 +21,8 @@ log = logging.getLogger(__name__)
 
 
 def default_backup_dir():
-    base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
-    return os.path.join(base, "vnhost", "backups")
+    from ..history import default_state_dir
+    return os.path.join(default_state_dir(), "backups")
 
 
 class Quiet:
