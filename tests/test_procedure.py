@@ -8,8 +8,8 @@ import pytest
 
 from vnhost.device import Device
 from vnhost.errors import DeviceError
-from vnhost.procedure.machine import (Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup,
-                                      Write, PHASES)
+from vnhost.procedure.machine import (MIN_BINS_HOST, Calibration, Done, Listen, Options, Persist, Prompt, Read,
+                                      SaveBackup, Write, PHASES)
 from vnhost.procedure.runner import Quiet, Runner, calibrate
 from vnhost.sim.truth import effective
 
@@ -46,7 +46,7 @@ def test_tumble_calibration_leaves_under_half_a_degree(profile, estimator):
     assert engine.flash[23] == engine.regs[23]                      # persisted
     v = report["verification"]
     assert v["passed"] and v["norm_half_range_pct"] < 1.0 and v["dip_spread_deg"] < 0.5
-    assert report["coverage"]["bins_filled"] == 8
+    assert report["coverage"]["bins_filled"] >= MIN_BINS_HOST     # the prediction may end it with 6 of 8
     assert set(report["phase_seconds"]) >= {"identify", "backup", "collect", "verify", "persist"}
 
 
@@ -229,7 +229,8 @@ def test_verification_failure_restores_and_never_persists():
     before = output_map(engine)
     report = run(device, timeout=40)
     assert report["status"] == "failed"
-    assert report["reason"] in ("verification_failed", "onboard_invalid", "host_invalid", "host_fit_refused")
+    assert report["reason"] in ("verification_failed", "onboard_invalid", "host_invalid", "host_fit_refused",
+                                "heading_uncertain")
     assert same_output(before, output_map(engine))
     assert not any(text.startswith("VNWNV") for _, text in engine.received)
 

@@ -20,6 +20,16 @@ def rotation_vector(v):
     return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
 
 
+def rotation_vector_of(R):
+    """The rotation vector (radians) of a rotation matrix: the inverse of ``rotation_vector``."""
+    R = np.asarray(R, dtype=float)
+    angle = math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0)))
+    if angle < 1e-12:
+        return np.zeros(3)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return angle * v / (2.0 * math.sin(angle))
+
+
 def ypr_from_matrix(R):
     """Yaw, pitch, roll in degrees (3-2-1 Euler angles) of the body-to-NED rotation R."""
     yaw = math.degrees(math.atan2(R[1, 0], R[0, 0]))

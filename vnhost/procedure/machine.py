@@ -31,8 +31,9 @@ from ..errors import (ConfigError, NoDeviceError, NotEnoughDataError, PortError,
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
                          FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, ModelNumber, SerialNumber)
-from ..geometry import attitude_grid, compose, headings
+from ..geometry import compose, rotation_vector_of
 from .backup import BACKED_UP, backup_data, restore_plan, same
+from .choice import choose
 
 # ---- acceptance limits, with their physical meaning ---------------------------------------------
 MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
@@ -48,6 +49,7 @@ MIN_BINS_HOST = 6             # of AN012's 8 bins, before the host's prediction 
 MIN_HOST_SECONDS = 16.0       # nor before this: over shorter runs the tilt errors that the gravity
                               # alignment averages are too few for its prediction to be trusted
 TARGET_PREDICTED_DEG = 0.5    # collection may stop once the host fit predicts this (2 sigma, worst case)
+MAX_PREDICTED_DEG = 1.5       # no solution predicted to leave more heading error than this is written
 REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
 REG47_STABLE_SECONDS = 4.0    # ...over this long
 FIT_EVERY_SECONDS = 3.0       # host fit cadence while collecting
@@ -55,7 +57,6 @@ QUICK_FIT_SAMPLES = 800       # at most this many samples in a fit while collect
 VERIFY_SECONDS = 12.0         # fresh data for verification
 MIN_SOLVE_SAMPLES = 30        # no solution, on-board or host, is taken from fewer samples
 MIN_VERIFY_GRID_PCT = 15.0    # verification needs the device to move through this much of the sphere
-ROTATION_TOLERANCE_DEG = 0.2  # a gravity rotation smaller than this is not worth composing
 DEFAULT_MAX_DIP_SPREAD_DEG = 0.5
 DEFAULT_TIMEOUT_S = 120.0
 STILL_RATE = 0.2              # rad/s: held still enough for WNV
@@ -87,6 +88,7 @@ class Options:
     allow_offsets_only: bool = False
     interactive: bool = False
     confirm: bool = False                 # ask before persisting
+    max_predicted: float = MAX_PREDICTED_DEG  # degrees: refuse to write a solution predicted to be worse
 
 
 class Failure(Exception):
@@ -118,7 +120,14 @@ class Calibration:
         self.persisted = False
         self.samples = []             # (t, mag, accel, gyro) during collection
         self.collected = None         # Samples of the raw field collected, once solved (for the history)
-        self._host_first = False      # collection ended because the host fit was ready first
+        self.predictions = {}         # source -> predicted heading error of each candidate, degrees
+        self.alignment = None         # the written solution's alignment with gravity, for the report
+        self._rotation_cov = None     # mean square error of the rotation left in the written solution
+        self._bins_seen = np.zeros(8, bool)      # coverage only grows: AN012's bins and the grid's cells
+        self._cells_seen = np.zeros(100, bool)   # once seen stay seen
+        self._centre = None           # the centre bins are judged about, fixed once a host fit is trusted
+        self._host_refusal = None
+        self._still_advised = False
         self.reg47_history = []       # (t, flat values)
         self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
         self.predicted = math.inf
@@ -338,7 +347,6 @@ class Calibration:
         return rate.rate if rate is not None and rate.rate else 40
 
     def _quick_fit(self, final=False):
-        from ..solver.coverage import coverage
         from ..solver.ellipsoid import sphere_seed
         from ..solver.fit import fit
         data = self._arrays()
@@ -350,15 +358,44 @@ class Calibration:
             data = data.subset(np.arange(len(data)) % step == 0)
         try:
             self.host = fit(data, robust=final)
-            # the subset is spread like all the samples, so all of them would shrink the error by sqrt(N)
-            self.predicted = self.host.predicted_heading_error_deg * math.sqrt(len(data) / max(everything, 1))
-            centre = self.host.B
+            sigma = self.host.heading_sigma(len(data) / max(everything, 1)) if step > 1 else \
+                self.host.heading_sigma_deg
+            self.predicted = 2.0 * float(np.max(sigma))
+            if self._centre is None and self.host.model >= 9:
+                self._centre = np.array(self.host.B)
+            centre = self.host.B if self._centre is None else self._centre
         except VnhostError as exc:
             self.host, self.predicted = None, math.inf
             self._host_refusal = exc
-            centre = sphere_seed(data.mag)[0]
-        self.coverage = coverage(data.mag, centre)
+            centre = sphere_seed(data.mag)[0] if self._centre is None else self._centre
+        self._grow_coverage(data.mag, centre)
         self.events.append(("collect", "coverage"))
+
+    def _grow_coverage(self, mags, centre):
+        """Bins and cells once seen stay seen (a person told to fill a bin must not see it empty again)."""
+        from ..solver.coverage import coverage, directions, grid_cell, octant
+        U = directions(mags, centre)
+        if len(U):
+            self._bins_seen[np.unique(octant(U))] = True
+            self._cells_seen[np.unique(grid_cell(U))] = True
+        cov = coverage(mags, centre)
+        cov["bins_filled"] = int(np.sum(self._bins_seen))
+        cov["grid_filled_pct"] = float(np.mean(self._cells_seen) * 100.0)
+        vertical = (self.host.alignment or {}).get("vertical") if self.host is not None else None
+        if self.options.interactive and self.host is not None and vertical and self._vertical_limits():
+            self._still_advised = True
+            cov["suggestion"] = ("the vertical limits the result: hold the device still for a second at this attitude, "
+                                 "then turn it to another ({} still moments so far)".format(vertical["still_moments"]))
+        self.coverage = cov
+
+    def _vertical_limits(self):
+        """The prediction misses the target mostly because of the rotation's (the vertical's) part."""
+        if self.predicted <= TARGET_PREDICTED_DEG or self.host.rotation_cov is None:
+            return False
+        W, R0, dip = self.host.basis
+        from ..solver.fit import heading_sigma_deg
+        rotation_only = heading_sigma_deg(("rot_x", "rot_y", "rot_z"), self.host.rotation_cov, W, R0, dip)
+        return 2.0 * float(np.max(rotation_only)) > 0.7 * self.predicted
 
     def _reg47_stable(self, now):
         """Register 47 has moved less than REG47_TOLERANCE since a reading at least
@@ -372,30 +409,27 @@ class Calibration:
             not np.allclose(window[-1], [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0])
 
     def _completeness(self, elapsed):
-        bins = self.coverage.get("bins_filled", 0) / 8.0
+        """How far collection is towards what it needs (bins, time, the predicted error), 0 to 1."""
+        bins = min(1.0, self.coverage.get("bins_filled", 0) / float(MIN_BINS_HOST))
         accuracy = min(1.0, TARGET_PREDICTED_DEG / self.predicted) if self.predicted > 0 else 1.0
-        return min(bins, accuracy, elapsed / MIN_COLLECT_SECONDS)
+        seconds = min(1.0, elapsed / MIN_HOST_SECONDS)
+        return (bins + accuracy + seconds) / 3.0
 
     def _enough(self, now, elapsed):
         """The completion rule: the data say enough for a solution to be written.
 
-        The host solution is enough once its predicted heading error meets the target; the on-board
-        one once register 47 has stopped changing (writing it earlier would write a moving target).
-        With ``--source auto`` whichever is ready first, and that is the one written. The host's
-        prediction comes from the information in the data, coverage included, so it may be met with
-        a bin or two of AN012's eight still empty (three turns about the axes can leave one so)."""
+        Enough once the host fit predicts a heading error within the target from the information in
+        the data, the vertical's error included (so with vigorous hand motion it takes longer: as long
+        as honesty needs), after MIN_HOST_SECONDS and with MIN_BINS_HOST of AN012's 8 bins; three turns
+        about the axes can leave a bin empty. Every candidate is judged against the host fit, so no
+        other can be predicted better before it is. ``--source onboard`` waits for register 47 to
+        stop changing with all 8 bins filled (writing it earlier would write a moving target)."""
         bins = self.coverage.get("bins_filled", 0)
         if elapsed < MIN_COLLECT_SECONDS or bins < MIN_BINS_HOST:
             return False
-        host_ready = self.predicted <= TARGET_PREDICTED_DEG
-        if self.options.dry_run or self.options.source == "host":
-            return host_ready and elapsed >= MIN_HOST_SECONDS
-        if bins == 8 and self._reg47_stable(now):
-            return True
-        if self.options.source == "auto" and host_ready and elapsed >= MIN_HOST_SECONDS:
-            self._host_first = True
-            return True
-        return False
+        if self.options.source == "onboard" and not self.options.dry_run:
+            return bins == 8 and self._reg47_stable(now)
+        return self.predicted <= TARGET_PREDICTED_DEG and elapsed >= MIN_HOST_SECONDS
 
     def _stop(self, now):
         self._quick_fit(final=True)
@@ -413,70 +447,110 @@ class Calibration:
         return compose(np.array(reg23.C), np.array(reg23.B), np.asarray(C), np.asarray(B))
 
     def _solve(self, now, reg47):
-        from ..solver.align import align
+        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
         self._enter("solve", now)
         data = self._arrays()
         raw_data = self.collected = self._raw_samples(data)
-        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
         turned = sweep_deg(data.mag)
         if len(raw_data) < MIN_SOLVE_SAMPLES or turned < MIN_SWEEP_DEG:
             raise Failure("not_enough_motion", "not enough motion to calibrate: {} samples, the field turned {:.0f} "
                           "deg in the device's frame (at least {} samples and {:.0f} deg); nothing was applied".format(
                               len(raw_data), turned, MIN_SOLVE_SAMPLES, MIN_SWEEP_DEG), NotEnoughDataError)
-        host_error = None
-        if self.host is None:
-            host_error = getattr(self, "_host_refusal", None) or RejectedError("not enough data for a host fit")
-        elif self.options.dry_run:
-            self.host_raw = (self.host.C, self.host.B)   # fitted to the raw field already
-        else:
-            self.host_raw = self._frame_raw(self.host.C, self.host.B)
-        onboard_error = None
         if reg47 is not None:
             self.onboard_raw = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
-            onboard_error = self._invalid(self.onboard_raw, raw_data)
-        choice = self.options.source
-        if host_error is not None and "planar" in str(host_error):
-            if self.options.allow_offsets_only:
-                return self._offsets_only(now, raw_data)
-            raise Failure("planar_motion", str(host_error))
-        host_first = choice == "auto" and self._host_first and host_error is None and \
-            self._invalid(self.host_raw, raw_data) is None
-        if choice == "host" or host_first or (choice == "auto" and (reg47 is None or onboard_error)):
-            if host_error is not None:
-                raise Failure("host_fit_refused", str(host_error))
-            problem = self._invalid(self.host_raw, raw_data)
-            if problem:
-                raise Failure("host_invalid", "the host solution fails validation: " + problem)
-            self.solution, self.source = self.host_raw, "host"
-            self.source_reason = ("asked for" if choice == "host" else
-                                  "the host fit met the target ({:.2f} deg predicted) before register 47 settled"
-                                  .format(self.host.predicted_heading_error_deg) if host_first else
-                                  "the on-board solution failed validation: {}".format(onboard_error) if onboard_error
-                                  else "dry run: no on-board solution")
-        else:
-            if onboard_error:
-                raise Failure("onboard_invalid", "the on-board solution fails validation: " + onboard_error)
-            C, B = self.onboard_raw
-            self.source, self.source_reason = "onboard", "asked for" if choice == "onboard" else \
-                "the on-board solution passed validation"
-            if choice == "auto" and raw_data.accel is not None:
-                aligned = align(C, B, raw_data)
-                if aligned["observable"] and aligned["rotation_deg"] > ROTATION_TOLERANCE_DEG:
-                    C = np.array(aligned["rotation"]) @ C
-                    self.source = "onboard+gravity"
-                    self.source_reason = ("the on-board solution passed validation; the host's alignment with "
-                                          "gravity found a rotation of {:.2f} deg it left in, composed onto it"
-                                          .format(aligned["rotation_deg"]))
-            self.solution = (C, B)
-        if self.host_raw is not None and self.onboard_raw is not None:
-            self.notes.append("on-board and host solutions differ by up to {:.2f} deg of heading".format(
-                heading_difference(self.onboard_raw, self.host_raw)))
+        if self.host is None:
+            # one observability test for every source: what the host fit cannot support, the on-board
+            # solution is not taken from either
+            refusal = self._host_refusal or RejectedError("not enough data for a host fit")
+            if "planar" in str(refusal):
+                if self.options.allow_offsets_only:
+                    return self._offsets_only(now, raw_data)
+                raise Failure("planar_motion", str(refusal))
+            raise Failure("host_fit_refused", "{}; the on-board solution is not judged on data that cannot "
+                                              "support a fit".format(refusal))
+        self.host_raw = (self.host.C, self.host.B) if self.options.dry_run else \
+            self._frame_raw(self.host.C, self.host.B)
+        aligned = self.host.alignment or {}
+        if aligned.get("implausible"):
+            raise Failure("rotation_implausible", next(n for n in self.host.notes if "a fault of" in n))
+        self._last_candidates = self._candidates(raw_data)
+        best, reason = choose(self._last_candidates, self.options.source)
+        if best is None:
+            raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid", reason)
+        self.solution, self.source, self.source_reason = (best.C, best.B), best.source, reason
+        self._rotation_cov, self.predicted = best.rotation_cov, best.predicted
+        self.predictions = {c.source: c.predicted for c in self._last_candidates}
+        if best.predicted > self.options.max_predicted:
+            raise Failure("heading_uncertain", self._uncertain(best), NotEnoughDataError)
         if self.options.dry_run:
             self.verification = self._metrics(raw_data, *self.solution)
             self.verification["predicted"] = True
             self._enter("done", now)
             return Done(self.report())
         return self._apply(now)
+
+    def _candidates(self, raw_data):
+        """The solutions that may be written, each with the heading error it is predicted to leave."""
+        from ..solver.align import SIGNIFICANCE, align
+        from .choice import Candidate, predicted
+        host, dip = self.host, self.host.dip_deg if self.host.dip_deg is not None else 60.0
+        out = []
+        problem = self._invalid(self.host_raw, raw_data)
+        if problem:
+            self.notes.append("the host solution fails validation: " + problem)
+        else:
+            out.append(Candidate("host", *self.host_raw, host.predicted_heading_error_deg, host.rotation_cov,
+                                 "; ".join(n for n in host.notes if "alignment with gravity" in n)))
+        self.alignment = self._alignment_report(host.alignment, host.model == 12)
+        if self.onboard_raw is None:
+            return out
+        problem = self._invalid(self.onboard_raw, raw_data)
+        if problem:
+            self.notes.append("the on-board solution fails validation: " + problem)
+            return out
+        if host.model < 9:
+            self.notes.append("the on-board solution was not used: the data support only model {} (the soft iron is "
+                              "not observable from them)".format(host.model))
+            return out
+        C, B = self.onboard_raw
+        a = align(C, B, raw_data) if raw_data.accel is not None else None
+        rotation = np.array(a["rotation"]) if a and a["observable"] else np.eye(3)
+        mse = np.array(a["covariance"]) + np.outer(*(2 * [rotation_vector_of(rotation)])) if a and a["observable"] \
+            else host.rotation_cov
+        out.append(Candidate("onboard", C, B, predicted((C, B), self.host_raw, host.heading_sigma_deg, dip), mse, ""))
+        if a and a["compose"]:
+            C2 = rotation @ C
+            out.append(Candidate("onboard+gravity", C2, B, predicted((C2, B), self.host_raw, host.heading_sigma_deg, dip),
+                                 np.array(a["covariance"]),
+                                 "the alignment with gravity found a rotation of {:.2f} deg ({:.1f} sigma, at least {:.0f}) "
+                                 "left in the on-board solution, composed onto it".format(
+                                     a["rotation_deg"], a["significance"], SIGNIFICANCE)))
+        return out
+
+    @staticmethod
+    def _alignment_report(aligned, composed):
+        if not aligned:
+            return None
+        vertical = aligned.get("vertical") or {}
+        return {"rotation_deg": aligned.get("rotation_deg"), "sigma_deg": aligned.get("sigma_deg"),
+                "significance": aligned.get("significance"), "composed": bool(composed),
+                "implausible": bool(aligned.get("implausible")), "observable": bool(aligned.get("observable")),
+                "gyro_consistent": vertical.get("gyro_consistent"), "gyro_scale": vertical.get("gyro_scale"),
+                "vertical_source": vertical.get("source"), "still_moments": vertical.get("still_moments"),
+                "tilt_sigma_deg": vertical.get("tilt_sigma_deg")}
+
+    def _uncertain(self, best):
+        a = self.alignment or {}
+        why = []
+        if a.get("gyro_consistent") is False:
+            why.append("the gyro disagrees with the accelerometer (it turns the vertical {} times as far), so the "
+                       "vertical came from {} still moments only".format(a.get("gyro_scale"), a.get("still_moments")))
+        elif a.get("observable") is False:
+            why.append("the rotation between magnetometer and vertical could not be seen")
+        return ("the best solution ({}) is predicted to leave up to {:.2f} deg of heading error (limit {} deg){}: "
+                "nothing was applied; turn the device through more attitudes, holding it still for a second at "
+                "six or more of them".format(best.source, best.predicted, self.options.max_predicted,
+                                             "; " + "; ".join(why) if why else ""))
 
     def _raw_samples(self, data, quiet=False):
         """Samples of the field after register 23 taken back to the raw field."""
@@ -529,16 +603,11 @@ class Calibration:
         self._applied_values = (value, output)
         return self._run([Write(value, True), Write(output, True)], self._applied, now)
 
-    def _applied(self, now, replies):
-        self.applied = True
-        self._enter("verify", now)
-        self.samples = []
-        return self._wait(Listen(VERIFY_SECONDS), self._verified)
-
     def _metrics(self, data, C=None, B=None):
         from ..solver.coverage import coverage
         from ..solver.metrics import verify
-        m = verify(data, C, B, self.options.max_norm_variation)
+        m = verify(data, C, B, self.options.max_norm_variation, rotation_cov=self._rotation_cov,
+                   gyro_consistent=(self.alignment or {}).get("gyro_consistent"))
         X = data.mag if C is None else (data.mag - B) @ np.asarray(C).T
         grid = coverage(X, np.zeros(3))["grid_filled_pct"]
         needed = 0.0 if self._offsets else MIN_VERIFY_GRID_PCT  # planar, as asked
@@ -546,8 +615,37 @@ class Calibration:
         norm_ok = m["norm_half_range_pct"] < self.options.max_norm_variation
         return {"norm_std_pct": m["norm_std_pct"], "norm_half_range_pct": m["norm_half_range_pct"],
                 "samples": m["samples"], "dip_deg": m["dip_deg"], "dip_spread_deg": m["dip_spread_deg"],
+                "dip_noise_deg": m["dip_noise_deg"], "dip_samples": m["dip_samples"],
                 "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid,
-                "passed": bool(norm_ok and dip_ok and grid >= needed)}
+                "passed": bool(norm_ok and dip_ok and grid >= needed), "vertical": m["vertical"]}
+
+    def _applied(self, now, replies):
+        self.applied = True
+        self._enter("verify", now)
+        self.samples = []
+        self._verify_start = now
+        return self._wait(Listen(1.0), self._verifying)
+
+    def _verifying(self, now, samples=None, **_):
+        """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
+        self._take(samples)
+        elapsed = now - self._verify_start
+        if elapsed < VERIFY_SECONDS:
+            if len(self.samples) >= 3:
+                X = np.array([s[1] for s in self.samples], float)
+                self._grow_verify_coverage(X)
+            self.progress = max(self.progress, int(PROGRESS["verify"] + 19 * min(1.0, elapsed / VERIFY_SECONDS)))
+            self.events.append(("verify", "coverage"))
+            return self._wait(Listen(min(1.0, VERIFY_SECONDS - elapsed)), self._verifying)
+        return self._verified(now)
+
+    def _grow_verify_coverage(self, X):
+        from ..solver.coverage import coverage
+        cov = coverage(X, np.zeros(3))
+        norms = np.linalg.norm(X, axis=1)
+        cov["suggestion"] = "verifying on fresh data: keep turning (norm so far varies by {:.2f} %)".format(
+            100.0 * (np.percentile(norms, 99.5) - np.percentile(norms, 0.5)) / 2.0 / float(np.median(norms)))
+        self.coverage = cov
 
     def _verified(self, now, samples=None, **_):
         self._take(samples)
@@ -559,16 +657,13 @@ class Calibration:
             raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
                                                     "sphere): keep turning it".format(v["grid_filled_pct"]),
                           NotEnoughDataError)
+        if v["dip_spread_deg"] is None and v["vertical"] is not None:
+            self.notes.append("verification could not judge the dip angle: the vertical could not be tracked "
+                              "({} trusted samples; the gyro {})".format(
+                                  v["vertical"]["trusted_samples"], "disagrees with the accelerometer"
+                                  if v["vertical"]["gyro_consistent"] is False else "could not be checked"))
         if not v["passed"]:
-            words = []
-            if v["norm_half_range_pct"] >= self.options.max_norm_variation:
-                words.append("the norm varies by {:.2f} % (limit {} %)".format(v["norm_half_range_pct"],
-                                                                             self.options.max_norm_variation))
-            if v["dip_spread_deg"] is not None and v["dip_spread_deg"] >= self.options.max_dip_spread:
-                words.append("the dip angle spreads by {:.2f} deg (limit {} deg)".format(
-                    v["dip_spread_deg"], self.options.max_dip_spread))
-            raise Failure("verification_failed", "verification failed: " + " and ".join(words) +
-                          "; is there steel nearby?")
+            raise Failure("verification_failed", "verification failed: " + "; ".join(self._verification_words(v)))
         if not self.options.persist:
             self._enter("done", now)
             return Done(self.report())
@@ -580,6 +675,21 @@ class Calibration:
                               self._confirmed)
         self._still_since = now
         return self._wait(Listen(1.0), self._still)
+
+    def _verification_words(self, v):
+        """What was measured, and what it means, for each test that failed."""
+        words = []
+        if v["norm_half_range_pct"] >= self.options.max_norm_variation:
+            words.append("the norm of the compensated field varies by {:.2f} % (half-range, limit {} %) over {} fresh "
+                         "samples: the field is not uniform where the device is (steel nearby) or changed during the "
+                         "run (a motor, a heater)".format(v["norm_half_range_pct"], self.options.max_norm_variation,
+                                                          v["samples"]))
+        if v["dip_spread_deg"] is not None and v["dip_spread_deg"] >= self.options.max_dip_spread:
+            words.append("the dip angle spreads by {:.2f} deg net of the vertical's own error ({:.2f} deg; limit {} deg) "
+                         "over {} samples: the field's direction against gravity changes with attitude (a rotation the "
+                         "calibration left, or a field that is not uniform)".format(
+                             v["dip_spread_deg"], v["dip_noise_deg"], self.options.max_dip_spread, v["dip_samples"]))
+        return words
 
     def _confirmed(self, now, answer=None, **_):
         if answer in ("no", "n"):
@@ -702,6 +812,8 @@ class Calibration:
             "onboard_solution": solution(self.onboard_raw), "host_solution": solution(self.host_raw),
             "host_model": self.host.model if self.host is not None else None,
             "predicted_heading_error_deg": self.predicted if math.isfinite(self.predicted) else None,
+            "predictions": {k: round(v, 4) for k, v in self.predictions.items()},
+            "alignment": self.alignment,
             "verification": self.verification,
             "coverage": {"bins_filled": self.coverage.get("bins_filled", 0),
                          "grid_filled_pct": self.coverage.get("grid_filled_pct", 0.0)},
@@ -735,16 +847,3 @@ def implausible(C, B, raw=None):
         if not MIN_RADIUS_G <= radius <= MAX_RADIUS_G:
             return "the compensated field radius {:.3f} G is implausible".format(radius)
     return None
-
-
-def heading_difference(a, b, dip_deg=60.0):
-    """Worst heading difference (degrees) between two raw-frame solutions over a grid of attitudes:
-    the field is taken to be what ``b`` says, and both compensate it."""
-    Ca, Ba = (np.asarray(x, float) for x in a)
-    Cb, Bb = (np.asarray(x, float) for x in b)
-    I = math.radians(dip_deg)
-    rotations, tilts, _ = attitude_grid()
-    field = np.einsum("nji,j->ni", rotations, np.array([math.cos(I), 0.0, math.sin(I)]))
-    raw = field @ np.linalg.inv(Cb).T + Bb
-    d = headings((raw - Ba) @ Ca.T, tilts) - headings(field, tilts)
-    return float(np.max(np.abs(np.degrees(np.arctan2(np.sin(d), np.cos(d))))))

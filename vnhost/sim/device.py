@@ -63,7 +63,10 @@ def make_world(options, rng):
     soft = draw_soft_iron(rng) if soft == "seed" else np.array(soft).reshape(3, 3)
     return World(field=options["field"], dip_deg=options["dip"], hard_iron=hard, soft_iron=soft,
                  noise=options["noise"], dc_bias=options["dc_bias"], dc_period=options["dc_period"],
-                 ac_ripple=options["ac_ripple"], ac_freq=options["ac_freq"], gradient=options["gradient"])
+                 ac_ripple=options["ac_ripple"], ac_freq=options["ac_freq"], gradient=options["gradient"],
+                 gyro_noise=options["gyro_noise"], gyro_bias=options["gyro_bias"],
+                 gyro_scale=options["gyro_scale"], gyro_sign=int(options["gyro_sign"]),
+                 gyro_units=options["gyro_units"])
 
 
 class SimulatedVN100:
@@ -77,7 +80,9 @@ class SimulatedVN100:
         world_rng, self.rng, self._rng_reads, self._rng_faults = (np.random.default_rng(s) for s in seeds)
         self.world = world if world is not None else make_world(o, world_rng)
         start = None if o["motion_start"] == "reset" else o["motion_start"]
-        self.motion = motion if motion is not None else make_motion(o["motion"], start)
+        self.motion = motion if motion is not None else make_motion(
+            o["motion"], start, turn_rate=o["turn_rate"], hand_accel=o["hand_accel"], pauses=o["pauses"],
+            seed=o["seed"])
         self.truth = Truth(self.world)
         self.estimator = OnboardEstimator(use_gravity=o["estimator"] == "gravity")
         fmt = o["number_format"]
@@ -183,7 +188,7 @@ class SimulatedVN100:
             self._origin, self._k = now, 0
 
     def _next_sample(self):
-        rate = self.regs[7][0]
+        rate = self.regs[7][0] * (1.0 + self.options["clock_error"])
         if not rate:
             return math.inf
         return max(self._origin + self._k / rate, self._reboot_until)
@@ -199,9 +204,13 @@ class SimulatedVN100:
         self.regs[47] = [float(v) for v in self.estimator.C.ravel()] + [float(v) for v in self.estimator.B]
 
     def _emit_sample(self, t):
+        """One asynchronous line: measured at t (with jitter), sent at t (or at the next USB lump)."""
         header = ASYNC_TYPES[self.regs[6][0]]
         count = int(round(t * self.regs[7][0]))
-        self._samples.append((t, self._async_line(header, self.sample(t), count)))
+        jitter, burst = self.options["jitter_ms"] / 1000.0, self.options["burst_ms"] / 1000.0
+        measured = t + (float(self._rng_faults.normal(0.0, jitter)) if jitter else 0.0)
+        sent = math.ceil(t / burst - 1e-9) * burst if burst else t
+        self._samples.append((sent, self._async_line(header, self.sample(measured), count)))
         self._k += 1
 
     def _fault(self, t, name):

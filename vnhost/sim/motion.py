@@ -5,6 +5,11 @@ A script gives the body-to-NED attitude as a function of the time since it start
 device holds the script's first pose; a hand-held device also sways by a few degrees all the time,
 and the hand's small linear accelerations (a few tenths of m/s^2) reach the accelerometer.
 
+Variants that break a calibrator's assumptions: ``turn_rate`` runs the script faster or slower (its
+mean turning rate in deg/s; each script knows its own), ``hand_accel`` replaces the default jiggle by
+seeded hand-like linear acceleration of that RMS per axis (m/s^2, many sinusoids between 0.2 and 2
+Hz), ``pauses`` holds the device still for PAUSE_SECONDS every that many seconds (still moments).
+
 ``tumble`` covers the sphere; ``axes`` is AN012's complete revolution about each principal axis in
 turn; ``planar`` is a car (yaw, a few degrees of tilt); ``hemisphere`` never turns the device past
 its side; ``still`` sits on a table; ``file:PATH`` replays timestamped quaternions (``t x y z w``
@@ -20,6 +25,10 @@ from ..geometry import matrix_from_quaternion, matrix_from_ypr, quaternion_from_
 
 NAMES = ("tumble", "axes", "planar", "hemisphere", "still")
 RAMP_SECONDS = 1.0
+PAUSE_SECONDS = 1.5               # a still moment, with ``pauses``
+PAUSE_HAND = 0.1                  # the hand's acceleration while holding still, as a fraction
+HAND_BAND_HZ = (0.2, 2.0)         # where a hand's linear acceleration has its power
+HAND_TONES = 24
 
 
 def _smoothstep(x):
@@ -31,9 +40,21 @@ class Motion:
     """Base: ``pose(tau)`` is the script; ``state(t)`` adds the start time, sway and the hand."""
 
     held = True          # sways and jiggles like a device in a person's hands
+    nominal_rate_dps = 60.0   # the script's mean turning rate
 
-    def __init__(self, start=None):
+    def __init__(self, start=None, turn_rate=None, hand_accel=None, pauses=0.0, seed=0):
         self.start = start
+        self.speedup = 1.0 if not turn_rate else float(turn_rate) / self.nominal_rate_dps
+        self.pauses = float(pauses or 0.0)
+        self.hand = None
+        if hand_accel is not None and self.held:
+            rng = np.random.default_rng([int(seed), 7919])
+            f = rng.uniform(HAND_BAND_HZ[0], HAND_BAND_HZ[1], (3, HAND_TONES))
+            phase = rng.uniform(0.0, 2 * math.pi, (3, HAND_TONES))
+            weight = rng.uniform(0.5, 1.0, (3, HAND_TONES))
+            # sum of tones of amplitude a_k: RMS sqrt(sum a_k^2 / 2)
+            amp = weight * float(hand_accel) / np.sqrt((weight ** 2).sum(axis=1, keepdims=True) / 2.0)
+            self.hand = (2 * math.pi * f, phase, amp)
 
     def start_at(self, t):
         """Start the script at t unless it has started already (the estimator reset does this)."""
@@ -48,7 +69,17 @@ class Motion:
         if self.start is None or t <= self.start:
             return 0.0
         s = t - self.start
-        return s - RAMP_SECONDS * (1.0 - math.exp(-s / RAMP_SECONDS))
+        if self.pauses > 0:  # the script stands still for PAUSE_SECONDS at the end of every period
+            period = self.pauses + PAUSE_SECONDS
+            whole, part = divmod(s, period)
+            s = whole * self.pauses + min(part, self.pauses)
+        s = s - RAMP_SECONDS * (1.0 - math.exp(-s / RAMP_SECONDS))
+        return s * self.speedup
+
+    def _paused(self, t):
+        if self.pauses <= 0 or self.start is None or t <= self.start:
+            return False
+        return (t - self.start) % (self.pauses + PAUSE_SECONDS) > self.pauses
 
     def _attitude(self, t):
         R = self.pose(self._script_time(t))
@@ -65,6 +96,12 @@ class Motion:
         omega = (0.5 * (W[2, 1] - W[1, 2]), 0.5 * (W[0, 2] - W[2, 0]), 0.5 * (W[1, 0] - W[0, 1]))
         if not self.held:
             return R, omega, np.zeros(3), np.zeros(3)
+        if self.hand is not None:
+            w, phase, a = self.hand
+            if self._paused(t):
+                a = a * PAUSE_HAND
+            s = np.sin(w * t + phase)
+            return R, omega, np.sum(a * s, axis=1), -np.sum(a / (w * w) * s, axis=1)
         amp, w = 0.06, np.array([1.9, 2.3, 1.6])
         phase = w * t + np.array([0.0, 1.0, 2.0])
         position = amp * np.sin(phase)
@@ -82,6 +119,7 @@ class Axes(Motion):
     """A full turn about body x, then y, then z, 8 s each with a second's pause between; repeats."""
 
     TURN, PAUSE = 8.0, 1.0
+    nominal_rate_dps = 40.0
 
     def pose(self, tau):
         cycle = 3 * (self.TURN + self.PAUSE)
@@ -115,8 +153,8 @@ class Still(Motion):
 class FromFile(Motion):
     """Timestamped quaternions, interpolated (normalised linear blend between neighbours)."""
 
-    def __init__(self, path, start=None):
-        super().__init__(start)
+    def __init__(self, path, start=None, **variants):
+        super().__init__(start, **variants)
         rows = []
         try:
             with open(path) as f:
@@ -150,14 +188,15 @@ class FromFile(Motion):
         return matrix_from_quaternion((1 - f) * self.quats[i - 1] + f * self.quats[i])
 
 
-def make_motion(name, start=None):
-    """A motion by name (``tumble``, ..., ``file:PATH``); ``start`` None means at the estimator reset."""
+def make_motion(name, start=None, **variants):
+    """A motion by name (``tumble``, ..., ``file:PATH``); ``start`` None means at the estimator reset;
+    ``variants``: ``turn_rate``, ``hand_accel``, ``pauses``, ``seed`` (see the module docstring)."""
     classes = {"tumble": Tumble, "axes": Axes, "planar": Planar, "hemisphere": Hemisphere, "still": Still}
     if name.startswith("file:"):
-        return FromFile(name[5:], start)
+        return FromFile(name[5:], start, **variants)
     if name not in classes:
         raise ConfigError("unknown motion {!r} (known: {}, file:PATH)".format(name, ", ".join(NAMES)))
-    return classes[name](start)
+    return classes[name](start, **variants)
 
 
 def write_motion_file(path, motion, seconds, rate=20.0):

@@ -21,7 +21,8 @@ GRAVITY = 9.80665
 class World:
     def __init__(self, field=0.5, dip_deg=60.0, hard_iron=(0.0, 0.0, 0.0), soft_iron=None, noise=0.001,
                  accel_noise=0.01, gyro_noise=0.002, dc_bias=0.0, dc_period=10.0, ac_ripple=0.0,
-                 ac_freq=50.0, gradient=0.0):
+                 ac_freq=50.0, gradient=0.0, gyro_bias=(0.0, 0.0, 0.0), gyro_scale=0.0, gyro_sign=1,
+                 gyro_units="rad"):
         dip = math.radians(dip_deg)
         self.field = float(field)
         self.dip_deg = float(dip_deg)
@@ -37,6 +38,10 @@ class World:
         self.ac_ripple = float(ac_ripple)
         self.ac_freq = float(ac_freq)
         self.gradient = float(gradient)
+        self.gyro_bias = np.asarray(gyro_bias, dtype=float).reshape(3)
+        self.gyro_scale = float(gyro_scale)
+        self.gyro_sign = -1.0 if gyro_sign in (-1, "-1") else 1.0
+        self.gyro_units = gyro_units
 
     def earth_body(self, R, position=None):
         """Earth's field (plus any non-uniform part at ``position``, metres) in the body frame."""
@@ -66,7 +71,11 @@ class World:
         return R.T @ (np.asarray(linear, dtype=float) - self.gravity_ned) + rng.normal(0.0, self.accel_noise, 3)
 
     def gyro(self, omega, rng):
-        return np.asarray(omega, dtype=float) + rng.normal(0.0, self.gyro_noise, 3)
+        """The rate the gyro reports: with its scale error, bias and noise, and the faults a host must
+        detect (a flipped sign, degrees per second where radians are promised)."""
+        rate = (1.0 + self.gyro_scale) * np.asarray(omega, dtype=float) + self.gyro_bias
+        rate = self.gyro_sign * (rate + rng.normal(0.0, self.gyro_noise, 3))
+        return np.degrees(rate) if self.gyro_units == "deg" else rate
 
     def describe(self):
         return {"field": self.field, "dip_deg": self.dip_deg, "hard_iron": self.hard_iron.tolist(),
@@ -79,10 +88,11 @@ def draw_hard_iron(rng):
 
 
 def draw_soft_iron(rng):
-    """Within about 20 % of identity, not symmetric: a symmetric stretch times a small rotation."""
+    """Within about 20 % of identity, not symmetric: a symmetric stretch times a small rotation (up to
+    3.5 degrees: a magnetometer mounted a little rotated, and soft iron that is not symmetric)."""
     stretch = np.eye(3) + np.diag(rng.uniform(-0.15, 0.15, 3))
     off = rng.uniform(-0.06, 0.06, 3)
     stretch[0, 1] = stretch[1, 0] = off[0]
     stretch[0, 2] = stretch[2, 0] = off[1]
     stretch[1, 2] = stretch[2, 1] = off[2]
-    return rotation_vector(rng.uniform(-0.06, 0.06, 3)) @ stretch
+    return rotation_vector(rng.uniform(-0.035, 0.035, 3)) @ stretch

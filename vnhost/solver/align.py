@@ -6,77 +6,31 @@ angle between the field and gravity (the dip), which should be the same in every
 finds the rotation Q that makes ``down . Q u`` constant, u the direction of C (m - B), by
 Gauss-Newton on a rotation vector.
 
-Gravity is ``-a`` only when the device is nearly still: a hand-held motion adds a few tenths of
-m/s^2, a degree or two of apparent tilt. Where the gyro was recorded with timestamps, the vertical
-is tracked by a complementary filter (the gyro carries it through the motion, the accelerometer
-pulls it back with time constant FILTER_SECONDS), run forwards and backwards so it does not lag;
-elsewhere only quasi-static samples take part (|a| within QUASI_STATIC_ACCEL of its median, g in
-the data's units). Rotation about gravity is invisible when gravity stays along one body axis
-(planar motion): then the rotation is reported as not observable, with the reason.
+The vertical comes from ``vertical.vertical`` (gyro and accelerometer fused, or still moments where
+the gyro disagrees with the accelerometer), with a tilt error per sample and its correlation time.
+The rotation's covariance propagates those errors as they are: correlated over seconds, so a
+minute of hand-held motion holds a few dozen independent looks at the vertical, not thousands.
+A rotation is composed only when it stands out of its own uncertainty (SIGNIFICANCE sigmas) and is
+plausible (MAX_ROTATION_DEG: a magnetometer mounted a little rotated against the accelerometer, and
+the rotation part of a plausible soft iron); a larger one is a fault of the data or the sensor.
+Rotation about gravity is invisible when gravity stays along one body axis (planar motion): then
+the rotation is reported as not observable, with the reason.
 """
 
 import math
 
 import numpy as np
 
-from ..geometry import rotation_vector
+from ..geometry import rotation_vector, rotation_vector_of
+from .vertical import vertical as find_vertical
 
-QUASI_STATIC_ACCEL = 0.03        # fraction of g: |a| this close to g counts as still enough
-QUASI_STATIC_RATE = 1.0          # rad/s, where the gyro was recorded
-FILTER_SECONDS = 8.0             # how slowly the accelerometer corrects the gyro-carried vertical
 MIN_SAMPLES = 20
+MIN_STILL_MOMENTS = 6            # still moments needed where they alone give the vertical
 MIN_CONDITIONING = 1e-2          # smallest over largest eigenvalue of the rotation's information
 ITERATIONS = 20
-
-
-def quasi_static(samples):
-    a = np.linalg.norm(samples.accel, axis=1)
-    g = float(np.median(a))
-    keep = np.abs(a - g) <= QUASI_STATIC_ACCEL * g
-    if samples.gyro is not None and samples.t is None:
-        keep &= np.linalg.norm(samples.gyro, axis=1) <= QUASI_STATIC_RATE
-    return keep
-
-
-def _filtered_down(t, accel, gyro, reverse=False):
-    order = range(len(t) - 1, -1, -1) if reverse else range(len(t))
-    raw = (-accel / np.linalg.norm(accel, axis=1)[:, None]).tolist()
-    rates, times = gyro.tolist(), t.tolist()
-    out = [None] * len(times)
-    gap = 5 * float(np.median(np.abs(np.diff(t))))
-    down = previous = None
-    for i in order:
-        if down is None or abs(times[i] - times[previous]) > gap:  # start again after a gap in the data
-            down = list(raw[i])
-        else:
-            dt = times[i] - times[previous]
-            # a vector fixed in the world turns against the body's rotation: d(down)/dt = down x omega
-            w = [0.5 * (a + b) * dt for a, b in zip(rates[i], rates[previous])]
-            x, y, z = down
-            down = [x + y * w[2] - z * w[1], y + z * w[0] - x * w[2], z + x * w[1] - y * w[0]]
-            alpha = min(1.0, abs(dt) / FILTER_SECONDS)
-            r = raw[i]
-            down = [(1 - alpha) * d + alpha * q for d, q in zip(down, r)]
-            n = math.sqrt(down[0] ** 2 + down[1] ** 2 + down[2] ** 2)
-            down = [d / n for d in down]
-        out[i] = down
-        previous = i
-    return np.array(out)
-
-
-def gravity_directions(samples):
-    """The downward direction in the sensor frame for each sample, or None where it is not known."""
-    if samples.gyro is not None and samples.t is not None and len(samples.t) > 2 and \
-            np.all(np.diff(samples.t) > 0):
-        t = samples.t
-        forward = _filtered_down(t, samples.accel, samples.gyro)
-        backward = _filtered_down(t, samples.accel, samples.gyro, reverse=True)
-        # each pass is trusted as far as it has settled: the forward one late, the backward one early
-        w_forward = 1.0 - np.exp(-(t - t[0]) / FILTER_SECONDS) + 1e-6
-        w_backward = 1.0 - np.exp(-(t[-1] - t) / FILTER_SECONDS) + 1e-6
-        down = forward * w_forward[:, None] + backward * w_backward[:, None]
-        return down / np.linalg.norm(down, axis=1)[:, None], quasi_static(samples)
-    return -samples.accel / np.linalg.norm(samples.accel, axis=1)[:, None], quasi_static(samples)
+SIGNIFICANCE = 3.0               # a rotation is composed once it is this many sigmas from none
+MAX_ROTATION_DEG = 5.0           # misalignment plus the rotation in a plausible soft iron, at most
+MAG_DIRECTION_NOISE = 0.002      # radians: the field's direction per sample, at 1 mG in 0.5 G
 
 
 def dip_angles(C, B, X, down):
@@ -86,67 +40,119 @@ def dip_angles(C, B, X, down):
     return np.degrees(np.arcsin(np.clip(np.sum(U * down, axis=1), -1.0, 1.0)))
 
 
-def align(C, B, samples):
-    """A dict: ``rotation`` (3x3), ``rotation_deg``, ``observable`` with ``reason``, the dip angle and
-    its spread before and after, ``samples`` used, ``covariance`` of the rotation vector (rad^2)."""
-    all_down, keep = gravity_directions(samples)
-    X, down = samples.mag[keep], all_down[keep]
-    out = {"samples": int(np.sum(keep)), "rotation": np.eye(3).tolist(), "rotation_deg": 0.0,
-           "observable": False, "reason": "", "covariance": np.zeros((3, 3)).tolist()}
-    if len(X) < MIN_SAMPLES:
-        out["reason"] = ("only {} quasi-static samples with gravity: hold the device still for a moment "
-                         "now and then while turning it".format(len(X)))
+def align(C, B, samples, vert=None):
+    """A dict: ``rotation`` (3x3), ``rotation_deg``, ``observable`` with ``reason``, ``significance``
+    (how many sigmas from no rotation), ``compose`` (significant and plausible), ``implausible``,
+    ``sigma_deg`` (largest 1-sigma of the rotation), the dip angle and its spread before and after,
+    ``samples`` used, ``covariance`` of the rotation vector (rad^2) and ``vertical`` (its summary)."""
+    vert = find_vertical(samples) if vert is None else vert
+    out = {"samples": 0, "rotation": np.eye(3).tolist(), "rotation_deg": 0.0, "observable": False,
+           "reason": "", "covariance": np.zeros((3, 3)).tolist(), "significance": 0.0, "compose": False,
+           "implausible": False, "sigma_deg": None, "vertical": vert.to_json()}
+    X, down, sigma, times, weight = _looks(C, B, samples, vert)
+    out["samples"] = int(len(X))
+    if vert.source == "still moments" and len(X) < MIN_STILL_MOMENTS:
+        out["reason"] = ("only {} still moments{}: hold the device still for a second now and then, at "
+                         "different attitudes".format(len(X), " (the gyro was not used: " + vert.notes[0] + ")"
+                                                      if vert.notes else ""))
+        return _dips(out, C, B, X, down, np.eye(3))
+    if len(X) < MIN_SAMPLES and vert.source != "still moments":
+        out["reason"] = "only {} samples with a known vertical".format(len(X))
         return _dips(out, C, B, X, down, np.eye(3))
     U = (X - B) @ np.asarray(C).T
     U /= np.linalg.norm(U, axis=1)[:, None]
+    w = weight / weight.mean()
     Q = np.eye(3)
     for _ in range(ITERATIONS):
         V = U @ Q.T
         r = np.sum(down * V, axis=1)
-        r = r - r.mean()
+        r = r - np.average(r, weights=w)
         J = np.cross(V, down)
-        J = J - J.mean(axis=0)                # eliminating the unknown constant (sin dip)
-        H = J.T @ J
-        step = np.linalg.lstsq(H, -J.T @ r, rcond=None)[0]
+        J = J - np.average(J, axis=0, weights=w)     # eliminating the unknown constant (sin dip)
+        H = (J * w[:, None]).T @ J
+        step = np.linalg.lstsq(H, -(J * w[:, None]).T @ r, rcond=None)[0]
         Q = rotation_vector(step) @ Q
         if np.linalg.norm(step) < 1e-12:
             break
-    w, V_eig = np.linalg.eigh(H)
-    if not w[0] > MIN_CONDITIONING * w[2]:
+    eig, V_eig = np.linalg.eigh(H)
+    if not eig[0] > MIN_CONDITIONING * eig[2]:
         axis = V_eig[:, 0]
         k = int(np.argmax(np.abs(axis)))
         out["reason"] = ("the rotation about the sensor's {} axis cannot be seen: gravity stayed along it "
                          "(planar motion); tilt the device as well".format("XYZ"[k]))
         return _dips(out, C, B, X, down, np.eye(3))
-    residual = np.sum(down * (U @ Q.T), axis=1)
-    residual = residual - residual.mean()
-    sigma2 = float(np.var(residual)) * len(residual) / max(len(residual) - 4, 1)
-    # neighbouring samples share their tilt error (the hand moves slowly, the filter smooths): the
-    # integrated autocorrelation of the residuals says how many samples make one independent one
-    sigma2 *= _correlation_time(residual)
+    V = U @ Q.T
+    # the error of d.v: the tilt error's component along the horizontal field, and the field's noise
+    horizontal = np.sqrt(np.maximum(1.0 - np.sum(down * V, axis=1) ** 2, 0.0))
+    tilt = sigma * horizontal
+    white = MAG_DIRECTION_NOISE * horizontal
+    A = J * (w * tilt)[:, None]
+    meat = _correlated(A, times, vert.correlation_seconds) + (J * (w * white)[:, None]).T @ (J * (w * white)[:, None])
+    Hinv = np.linalg.inv(H)
+    cov = Hinv @ meat @ Hinv
+    if vert.shared is not None and vert.source != "still moments":
+        # the part of the vertical's error all samples share (gravity's direction and the gyro's
+        # bias and scale, as fitted) moves the rotation as one: G = H^-1 sum_i w_i J_i (v_i . dd_i/dx)
+        sensitivity, shared_cov = vert.shared
+        dd = np.einsum("ni,nij->nj", V, sensitivity[vert.trusted])
+        G = Hinv @ ((J * w[:, None]).T @ (dd - np.average(dd, axis=0, weights=w)))
+        cov = cov + G @ shared_cov @ G.T
+    theta = rotation_vector_of(Q)
+    significance = float(math.sqrt(max(theta @ np.linalg.solve(cov, theta), 0.0)))
+    degrees = math.degrees(float(np.linalg.norm(theta)))
     out.update({
-        "rotation": Q.tolist(),
-        "rotation_deg": math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(Q) - 1) / 2)))),
-        "observable": True, "reason": "",
-        "covariance": (sigma2 * np.linalg.inv(H)).tolist(),
+        "rotation": Q.tolist(), "rotation_deg": degrees, "observable": True, "reason": "",
+        "covariance": cov.tolist(), "significance": significance,
+        "sigma_deg": math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(cov)[-1]), 0.0))),
+        "implausible": bool(significance >= SIGNIFICANCE and degrees > MAX_ROTATION_DEG),
+        "compose": bool(significance >= SIGNIFICANCE and degrees <= MAX_ROTATION_DEG),
     })
     return _dips(out, C, B, X, down, Q)
 
 
-def _correlation_time(r, floor=0.3):
-    """1 + 2 * sum of the autocorrelations of ``r`` while they stay above ``floor``."""
-    r = np.asarray(r, float) - np.mean(r)
-    var = float(r @ r)
-    if len(r) < 10 or var <= 0:
-        return 1.0
-    spectrum = np.fft.rfft(r, 2 * len(r))
-    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:len(r)] / var
-    total = 1.0
-    for rho in acf[1:len(r) // 4]:
-        if rho < floor:
-            break
-        total += 2.0 * rho
-    return total
+def _looks(C, B, samples, vert):
+    """The samples the rotation is fitted to: (field, down, tilt sigma, times, weight). Still moments,
+    where they alone give the vertical, are averaged to one look each."""
+    keep = vert.trusted
+    X, down, sigma = samples.mag[keep], vert.down[keep], vert.sigma[keep]
+    t = samples.t[keep] if samples.t is not None else np.arange(len(X), dtype=float)
+    if vert.source != "still moments" or samples.t is None:
+        weight = 1.0 / (sigma ** 2 + MAG_DIRECTION_NOISE ** 2)
+        return X, down, sigma, t, weight
+    from .vertical import _runs
+    looks = []
+    for start, end in _runs(vert.still):
+        m = samples.mag[start:end].mean(axis=0)
+        d = vert.down[start:end].mean(axis=0)
+        seconds = max(float(samples.t[end - 1] - samples.t[start]), 0.5)
+        looks.append((m, d / np.linalg.norm(d), float(np.max(vert.sigma[start:end])) / math.sqrt(seconds / 0.5),
+                      float(samples.t[start])))
+    if not looks:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(0)
+    X, down, sigma, t = (np.array(v) for v in zip(*looks))
+    return X, down, sigma, t, 1.0 / (sigma ** 2 + MAG_DIRECTION_NOISE ** 2)
+
+
+def _correlated(A, t, seconds):
+    """sum_ij a_i a_j^T rho(t_i - t_j), rho(x) = (1 + |x|/c) exp(-|x|/c) with c = seconds / 4 (whose
+    integral is ``seconds``): errors that stay correlated for about ``seconds``."""
+    if len(A) < 2 or seconds <= 0:
+        return A.T @ A
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    if not dt > 0 or np.ptp(t) > 3 * dt * len(t):   # far from a regular grid: one look each
+        return A.T @ A
+    index = np.round((t - t[0]) / dt).astype(int)
+    grid = np.zeros((int(index[-1]) + 1, 3))
+    np.add.at(grid, index, A)
+    c = seconds / 4.0
+    half = min(len(grid) - 1, int(8 * c / dt))
+    lags = np.arange(-half, half + 1) * dt
+    kernel = (1 + np.abs(lags) / c) * np.exp(-np.abs(lags) / c)
+    out = np.empty((3, 3))
+    for k in range(3):
+        smoothed = np.convolve(grid[:, k], kernel)[half:half + len(grid)]
+        out[k] = smoothed @ grid
+    return 0.5 * (out + out.T)
 
 
 def _dips(out, C, B, X, down, Q):

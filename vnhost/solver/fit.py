@@ -26,8 +26,9 @@ import numpy as np
 
 from ..errors import NotEnoughDataError, RejectedError
 from . import align as alignment
+from .vertical import vertical as find_vertical
 from .coverage import AXES, coverage, directions, plane_axis
-from ..geometry import attitude_grid
+from ..geometry import attitude_grid, rotation_vector_of
 from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit, parameters, residuals
 
 MIN_SAMPLES = 12                 # below this no model is worth fitting
@@ -66,6 +67,21 @@ class Solution:
     alignment: Optional[dict] = None
     coverage: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
+    rotation_cov: Optional[np.ndarray] = None        # of the rotation left in C (rad^2): its mean square error
+    heading_sigma_deg: Optional[np.ndarray] = None   # 1-sigma heading error at each attitude of the grid
+    basis: Optional[tuple] = None                    # (W, R0, dip) the covariance is expressed in
+
+    def heading_sigma(self, noise_scale=1.0):
+        """The 1-sigma heading error per attitude with the magnetometer's part of the covariance
+        scaled by ``noise_scale`` (a fit of a subset, for all the samples: subset / all). The
+        rotation's part is not scaled: its error is the vertical's, correlated over seconds, and
+        more samples from the same seconds do not shrink it."""
+        cov = np.array(self.covariance, float)
+        k = len(self.parameters) - 3 if self.parameters[-1] == "rot_z" else len(self.parameters)
+        cov[:k, :] *= math.sqrt(noise_scale)
+        cov[:, :k] *= math.sqrt(noise_scale)
+        W, R0, dip = self.basis
+        return heading_sigma_deg(self.parameters, cov, W, R0, dip)
 
     def to_json(self):
         return {
@@ -235,32 +251,59 @@ def fit(samples, model="auto", dip_deg=None, robust=True):
     aligned = None
     dip = dip_deg
     if data.accel is not None:
-        aligned = alignment.align(C, b, data)
+        # the vertical from every sample (the magnetometer's outliers are no gap in the gyro's record)
+        vert = find_vertical(samples).subset(keep) if samples.accel is not None else None
+        aligned = alignment.align(C, b, data, vert)
         dip = aligned["dip_deg_after"] if dip is None else dip
         if model in ("auto", 12, "12") and m == 9 and aligned["observable"]:
-            C = np.array(aligned["rotation"]) @ C
-            result_model = 12
-            cov = _block(cov, np.array(aligned["covariance"]))
+            theta = rotation_vector_of(aligned["rotation"])
+            rot_cov = np.array(aligned["covariance"])
+            if aligned["compose"]:
+                C = np.array(aligned["rotation"]) @ C
+                result_model = 12
+            else:
+                # left out, the rotation is an error of its own: its mean square is the estimate's
+                # square plus its variance
+                rot_cov = rot_cov + np.outer(theta, theta)
+                notes.append(_rotation_note(aligned))
+            cov = _block(cov, rot_cov)
             names = tuple(names) + ("rot_x", "rot_y", "rot_z")
         elif aligned and not aligned["observable"]:
             notes.append(aligned["reason"])
         if model in (12, "12") and result_model != 12:
-            raise RejectedError("model 12 is not supported: " + (aligned["reason"] if m == 9 else
-                                                                 "the symmetric fit (9) is not supported"))
+            raise RejectedError("model 12 is not supported: " + (
+                (aligned["reason"] or _rotation_note(aligned)) if m == 9 else "the symmetric fit (9) is not supported"))
     elif model in (12, "12"):
         raise RejectedError("model 12 needs accelerometer columns (ax ay az) in the data")
     else:
         notes.append("no accelerometer data: the rotation between the magnetometer and the vertical is unknown, "
                      "so heading may be off even when the norm is perfect")
+    rotation_cov = np.array(cov[-3:, -3:]) if names[-1] == "rot_z" else None
+    if rotation_cov is None:
+        # nothing measured the rotation: a plausible one (up to MAX_ROTATION_DEG) may be in there
+        rotation_cov = np.eye(3) * math.radians(alignment.MAX_ROTATION_DEG / 3.0) ** 2
+        cov = _block(cov, rotation_cov)
+        names = tuple(names) + ("rot_x", "rot_y", "rot_z")
     prediction_dip = DEFAULT_DIP_DEG if dip is None else dip
-    predicted = predicted_heading_error(names, cov, W, R0, prediction_dip)
+    sigma = heading_sigma_deg(names, cov, W, R0, prediction_dip)
+    predicted = PREDICTION_SIGMAS * float(np.max(sigma))
     return Solution(
         C=C, B=b, radius=float(radius), units=samples.units, model=result_model, covariance=cov,
         parameters=tuple(names), noise=noise, residual_rms=float(np.sqrt(np.mean(r * r))),
         residual_max=float(np.max(np.abs(r))), samples_used=int(len(X)), removed=removed,
         dilution={k: float(v) for k, v in dil.items()}, predicted_heading_error_deg=predicted,
         dip_deg=None if dip is None else float(dip), alignment=_public(aligned), coverage=coverage(X, b),
-        notes=notes)
+        notes=notes, rotation_cov=rotation_cov, heading_sigma_deg=sigma, basis=(W, R0, prediction_dip))
+
+
+def _rotation_note(aligned):
+    if aligned["implausible"]:
+        return ("the alignment with gravity found a rotation of {:.1f} deg ({:.0f} sigma), more than a "
+                "magnetometer's misalignment and soft iron make ({} deg): a fault of the data or the sensor; "
+                "not applied".format(aligned["rotation_deg"], aligned["significance"], alignment.MAX_ROTATION_DEG))
+    return ("the alignment with gravity found a rotation of {:.2f} deg, {:.1f} sigma of its own uncertainty "
+            "(less than {:.0f}): not composed, counted in the predicted error".format(
+                aligned["rotation_deg"], aligned["significance"], alignment.SIGNIFICANCE))
 
 
 def _public(aligned):
@@ -281,6 +324,11 @@ _GRID = None
 
 def predicted_heading_error(names, cov, W, R0, dip_deg):
     """PREDICTION_SIGMAS times the heading error's standard deviation, at the worst attitude of a grid."""
+    return PREDICTION_SIGMAS * float(np.max(heading_sigma_deg(names, cov, W, R0, dip_deg)))
+
+
+def heading_sigma_deg(names, cov, W, R0, dip_deg):
+    """The heading error's standard deviation (degrees) at each attitude of ``geometry.attitude_grid``."""
     global _GRID
     if _GRID is None:
         _GRID = attitude_grid()
@@ -310,7 +358,7 @@ def predicted_heading_error(names, cov, W, R0, dip_deg):
         columns.append(np.sum(g * dm, axis=1))
     G = np.column_stack(columns)
     variance = np.einsum("ap,pq,aq->a", G, cov, G)
-    return math.degrees(PREDICTION_SIGMAS * math.sqrt(max(float(np.max(variance)), 0.0)))
+    return np.degrees(np.sqrt(np.maximum(variance, 0.0)))
 
 
 def planar_offsets(samples, C0, B0):

@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 
-from .align import dip_angles, gravity_directions
+from .align import MAG_DIRECTION_NOISE, dip_angles
+from .vertical import vertical
 
 MAX_NORM_VARIATION_PCT = 1.0     # AN012: "varying by less than 1 %"
 DEFAULT_DIP_DEG = 60.0
@@ -29,7 +30,11 @@ def heading_error_bound_deg(half_range_pct, dip_deg):
     return math.degrees(half_range_pct / 100.0 / cos)
 
 
-def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT):
+MIN_DIP_SAMPLES = 40            # fewer samples with a trusted vertical: the dip is not judged
+
+
+def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, rotation_cov=None,
+           gyro_consistent=None):
     """The metrics of the module docstring for ``samples`` (after m -> C (m - B) when given)."""
     X = np.asarray(samples.mag, float)
     if C is not None:
@@ -42,17 +47,33 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT):
         "norm_median": median,
         "norm_std_pct": float(100.0 * np.std(norms) / median),
         "norm_half_range_pct": float(100.0 * (hi - lo) / 2.0 / median),
-        "dip_deg": None, "dip_spread_deg": None,
+        "dip_deg": None, "dip_spread_deg": None, "dip_noise_deg": None, "dip_samples": 0, "vertical": None,
     }
     dip_for_bound = DEFAULT_DIP_DEG
-    if samples.accel is not None:
-        down, keep = gravity_directions(samples)
-        if np.sum(keep) >= 3:
-            dips = dip_angles(np.eye(3), np.zeros(3), X[keep], down[keep])
-            out["dip_deg"] = float(np.median(dips))
-            out["dip_spread_deg"] = float(np.std(dips))
+    if samples.accel is not None and len(X) >= 3:
+        v = vertical(samples, gyro_consistent)
+        out["vertical"] = v.to_json()
+        keep = v.trusted
+        if np.sum(keep) >= MIN_DIP_SAMPLES:
+            dips = dip_angles(np.eye(3), np.zeros(3), X[keep], v.down[keep])
+            variance = v.sigma[keep] ** 2
+            if v.shared is not None and v.source != "still moments":
+                # and the part every sample shares (gravity's direction, the gyro's bias and scale)
+                sensitivity, shared_cov = v.shared
+                variance = variance + np.einsum("nij,jk,nik->n", sensitivity[keep], shared_cov,
+                                                sensitivity[keep]) / 2.0
+            noise = np.degrees(np.sqrt(np.mean(variance) + MAG_DIRECTION_NOISE ** 2))
+            spread = float(np.std(dips))
+            out.update({"dip_deg": float(np.median(dips)), "dip_noise_deg": float(noise),
+                        "dip_spread_deg": float(math.sqrt(max(spread ** 2 - noise ** 2, 0.0))),
+                        "dip_samples": int(np.sum(keep))})
             dip_for_bound = abs(out["dip_deg"])
-    out["heading_error_bound_deg"] = heading_error_bound_deg(out["norm_half_range_pct"], dip_for_bound)
+    bound = heading_error_bound_deg(out["norm_half_range_pct"], dip_for_bound)
+    if rotation_cov is not None:
+        from .fit import predicted_heading_error
+        bound += predicted_heading_error(("rot_x", "rot_y", "rot_z"), np.asarray(rotation_cov), np.eye(3), 1.0,
+                                         dip_for_bound)
+    out["heading_error_bound_deg"] = bound
     out["max_norm_variation_pct"] = max_norm_variation
     out["an012_pass"] = bool(out["norm_half_range_pct"] < max_norm_variation)
     return out

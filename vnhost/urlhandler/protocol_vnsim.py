@@ -42,6 +42,16 @@ class Serial:
     def port(self, url):
         self._url = url
 
+    @classmethod
+    def for_engine(cls, engine, clock):
+        """A port on any device engine with the simulator's interface (``receive``, ``output``,
+        ``next_event``, ``closed``, ``host_baud``), timed by ``clock``: a device model written
+        elsewhere plugs in where the simulator does."""
+        port = cls()
+        port._url = "vnsim://engine"
+        port.sim, port.vn_clock, port.is_open = engine, clock, True
+        return port
+
     def open(self):
         options = from_url(self._url)
         self.vn_clock = make_clock(options["speed"])

@@ -1,0 +1,68 @@
+"""Which solution to write: the candidates, the heading error each would leave, and the choice.
+
+Every candidate is judged the same way, against the host fit and its uncertainty. The host fit's
+heading error at each attitude has a known standard deviation (from the information in the data,
+the vertical's error included), so any other solution's error is at most its heading difference
+from the host fit plus that: the prediction of a candidate is the worst over attitudes of
+``|difference| + PREDICTION_SIGMAS sigma``, which for the host fit itself is its own prediction.
+With ``--source auto`` the candidate with the smallest prediction is written, whichever was ready
+first; ``onboard`` and ``host`` restrict the choice. Pure functions, no I/O.
+"""
+
+import math
+from collections import namedtuple
+
+import numpy as np
+
+from ..geometry import attitude_grid, headings
+
+PREDICTION_SIGMAS = 2.0     # as the host fit's prediction: 2 sigma, worst attitude
+
+#: source: "host", "onboard" or "onboard+gravity"; C, B for the raw field; predicted: degrees;
+#: rotation_cov: the mean square error of the rotation left in C (rad^2); why: a sentence.
+Candidate = namedtuple("Candidate", "source C B predicted rotation_cov why")
+
+_GRID = []
+
+
+def _grid():
+    if not _GRID:
+        _GRID.extend(attitude_grid())
+    return _GRID
+
+
+def heading_differences(a, b, dip_deg):
+    """Heading difference (degrees) between raw-frame solutions ``a`` and ``b`` at each attitude of
+    the grid, the field being what ``b`` says it is."""
+    Ca, Ba = (np.asarray(x, float) for x in a)
+    Cb, Bb = (np.asarray(x, float) for x in b)
+    rotations, tilts, _ = _grid()
+    I = math.radians(dip_deg)
+    field = np.einsum("nji,j->ni", rotations, np.array([math.cos(I), 0.0, math.sin(I)]))
+    raw = field @ np.linalg.inv(Cb).T + Bb
+    d = headings((raw - Ba) @ Ca.T, tilts) - headings(field, tilts)
+    return np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d))))
+
+
+def predicted(candidate, host, host_sigma_deg, dip_deg):
+    """The heading error (degrees, 2 sigma, worst attitude) that ``candidate`` (C, B) would leave,
+    judged against the host solution (C, B) whose 1-sigma error per attitude is ``host_sigma_deg``."""
+    return float(np.max(heading_differences(candidate, host, dip_deg) + PREDICTION_SIGMAS * host_sigma_deg))
+
+
+def choose(candidates, source="auto"):
+    """(candidate, reason) with the smallest prediction among those ``source`` allows, or (None, why)."""
+    allowed = [c for c in candidates if source == "auto" or c.source.split("+")[0] == source]
+    if not allowed:
+        return None, "no {} solution".format("" if source == "auto" else source).replace("  ", " ")
+    best = min(allowed, key=lambda c: (c.predicted, c.source != "host"))
+    others = "; ".join("{} {:.2f} deg".format(c.source, c.predicted) for c in candidates if c is not best)
+    if source != "auto":
+        reason = "asked for ({:.2f} deg predicted{})".format(best.predicted, "; " + others if others else "")
+    elif len(allowed) == 1:
+        reason = "the only candidate ({:.2f} deg predicted)".format(best.predicted)
+    else:
+        reason = "the smallest predicted heading error: {:.2f} deg ({})".format(best.predicted, others)
+    if best.why:
+        reason += "; " + best.why
+    return best, reason

@@ -1,0 +1,406 @@
+"""The vertical: gravity's direction in the sensor frame through a hand-held motion, and its error.
+
+The accelerometer measures gravity plus the hand's linear acceleration (a few tenths of m/s^2, a
+degree or two of apparent tilt, correlated over seconds). The gyro carries the vertical through
+the motion; the accelerometer pulls it back with time constant FILTER_SECONDS (STILL_SECONDS while
+the device is still). The gyro is integrated exactly (one rotation per sample interval), its bias
+and scale error fitted first (in a frame fixed in the world the accelerometer's direction must stay
+put: over windows of GYRO_FIT_SECONDS its drift is linear in them), then run forwards and
+backwards: what is left of a gyro error drifts the two passes in opposite directions, and the
+hand's acceleration (power between 0.2 and 2 Hz) lags in one and leads in the other, so their blend
+cancels both to first order. Its own error is estimated from the data: the accelerometer's
+departure from the vertical, taken to a fixed frame and filtered as the blend filters it.
+
+Before any of that the gyro is checked against the accelerometer: over short windows the measured
+turn of the gravity direction is regressed on the gyro's prediction (``down x omega dt``). The scale
+found is 1 for a consistent gyro, -1 for a flipped sign, 1/57.3 for deg/s reported as rad/s, off by
+the ratio of two clocks for a wrong time base. An inconsistent gyro is not used: the vertical then
+comes from still moments only (accelerometer alone, averaged while the device is held still).
+
+``vertical(samples)`` returns a ``Vertical``: the direction per sample, which samples to trust, the
+1-sigma tilt error per sample, its correlation time, the gyro check and the still moments.
+"""
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+FILTER_SECONDS = 8.0            # how slowly the accelerometer corrects the gyro-carried vertical
+STILL_SECONDS = 0.5             # ... while the device is still: it snaps to the accelerometer
+STILL_ACCEL = 0.03              # fraction of g: |a| this close to g, ...
+STILL_RATE = 0.15               # ... turning slower than this (rad/s, gyro consistent) ...
+STILL_TURN_DEG = 3.0            # ... and the accelerometer's direction moving less than this in STILL_MIN_SECONDS
+STILL_MIN_SECONDS = 0.6         # a still moment lasts at least this long
+GYRO_SCALE_TOLERANCE = 0.1      # |scale - 1| above this: the gyro disagrees with the accelerometer
+GYRO_CHECK_TURN_DEG = 12.0      # window over which the turn of the vertical is compared
+MIN_CHECK_WINDOWS = 8           # fewer windows than this that turned: the check cannot judge
+GAP_FACTOR = 5.0                # an interval this many times the usual one is a gap in the data
+MIN_STRETCH_SECONDS = 2.0       # a stretch between gaps shorter than this gives no vertical
+ACCEL_NOISE_FLOOR = 0.001       # radians of tilt: no vertical is known better than this
+GYRO_FIT_SECONDS = 8.0          # windows over which the gyro's bias and scale are fitted
+GYRO_SMOOTH_SECONDS = 4.0       # the accelerometer's direction averaged over this (in a fixed frame)
+GYRO_BIAS_TYPICAL = 0.01        # rad/s: the size of a MEMS gyro's bias ...
+GYRO_SCALE_TYPICAL = 0.02       # ... and of its scale error
+MAX_GYRO_BIAS_FIT = 0.05        # rad/s: a fitted bias beyond this is a fault, not a calibration
+MAX_GYRO_SCALE_FIT = 0.08       # likewise a scale error
+
+
+@dataclass
+class Vertical:
+    down: np.ndarray                  # N x 3 unit vectors, the downward direction in the sensor frame
+    trusted: np.ndarray               # N booleans: samples whose vertical may be used
+    sigma: np.ndarray                 # N: 1-sigma tilt error (radians, per axis across the vertical)
+    correlation_seconds: float        # how long the tilt error stays correlated
+    source: str                       # "gyro+accelerometer" or "still moments"
+    gyro_consistent: Optional[bool]   # None: no gyro, or too little turning to judge
+    gyro_scale: Optional[float]       # the scale between gyro and accelerometer found (1 when consistent)
+    still: np.ndarray                 # N booleans: quasi-static samples
+    still_moments: int                # how many separate still moments
+    notes: list = field(default_factory=list)
+    error: Optional[np.ndarray] = None  # N x 3: the estimated tilt error itself (gyro+accelerometer only)
+    shared: Optional[tuple] = None      # (N x 3 x 8 sensitivity, 8 x 8 covariance): the error every sample
+                                        # shares, from gravity's direction and the gyro's bias and scale
+
+    def subset(self, keep):
+        """The same vertical at the samples where ``keep`` is true (the magnetometer's outliers
+        removed, say: the vertical was found from all of them)."""
+        pick = (lambda a: None if a is None else a[keep])
+        shared = None if self.shared is None else (self.shared[0][keep], self.shared[1])
+        moments = len(_runs(self.still[keep]))
+        return Vertical(self.down[keep], self.trusted[keep], self.sigma[keep], self.correlation_seconds, self.source,
+                        self.gyro_consistent, self.gyro_scale, self.still[keep], moments, list(self.notes),
+                        pick(self.error), shared)
+
+    def to_json(self):
+        return {"source": self.source, "gyro_consistent": self.gyro_consistent,
+                "gyro_scale": None if self.gyro_scale is None else round(float(self.gyro_scale), 4),
+                "still_moments": self.still_moments, "trusted_samples": int(np.sum(self.trusted)),
+                "tilt_sigma_deg": float(np.degrees(np.median(self.sigma[self.trusted])))
+                if np.any(self.trusted) else None}
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1)[..., None]
+
+
+def _runs(mask):
+    """(start, end) index pairs of the runs of True in ``mask`` (end exclusive)."""
+    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
+
+
+def still_mask(t, accel, gyro=None, gyro_ok=False):
+    """Quasi-static samples: |a| near g, the accelerometer's direction steady (and, with a gyro that
+    agrees with it, a low rate), for at least STILL_MIN_SECONDS in a row."""
+    a = np.linalg.norm(accel, axis=1)
+    g = float(np.median(a))
+    calm = np.abs(a - g) <= STILL_ACCEL * g
+    if gyro is not None and gyro_ok:
+        calm &= np.linalg.norm(gyro, axis=1) <= STILL_RATE
+    if t is None:
+        return calm
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.025
+    half = max(1, int(round(STILL_MIN_SECONDS / dt / 2)))
+    d = _unit(-accel)
+    far = np.ones(len(d), bool)          # the accelerometer turned across the window centred on a sample
+    if 2 * half < len(d):
+        angle = np.degrees(np.arccos(np.clip(np.sum(d[2 * half:] * d[:-2 * half], axis=1), -1, 1)))
+        far[half:len(d) - half] = angle > STILL_TURN_DEG
+    calm &= ~far
+    out = np.zeros(len(d), bool)
+    for start, end in _runs(calm):
+        if t[end - 1] - t[start] >= STILL_MIN_SECONDS:
+            out[start:end] = True
+    return out
+
+
+def check_gyro(t, accel, gyro):
+    """(scale, windows): the gain that best maps the gyro's predicted turn of the vertical onto the
+    accelerometer's, over windows in which the vertical turned about GYRO_CHECK_TURN_DEG; scale
+    None where fewer than MIN_CHECK_WINDOWS windows turned."""
+    d = _unit(-accel)
+    n = len(d)
+    dt = np.diff(t)
+    lag = 1
+    while lag < n // 4:
+        angle = np.degrees(np.arccos(np.clip(np.sum(d[lag:] * d[:-lag], axis=1), -1, 1)))
+        if np.median(angle) >= GYRO_CHECK_TURN_DEG:
+            break
+        lag *= 2
+    if lag >= n // 4:
+        return None, 0
+    # rotation vector over each window by the trapezoid rule, in the frame of its middle
+    rot = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * dt[:, None], axis=0)])
+    starts = np.arange(0, n - lag, max(1, lag // 2))
+    theta = rot[starts + lag] - rot[starts]
+    change = d[starts + lag] - d[starts]
+    middle = _unit(d[starts + lag] + d[starts])
+    predicted = np.cross(middle, theta)            # d(down)/dt = down x omega
+    turned = np.linalg.norm(change, axis=1) > math.radians(GYRO_CHECK_TURN_DEG) / 3
+    if np.sum(turned) < MIN_CHECK_WINDOWS:
+        return None, int(np.sum(turned))
+    p, c = predicted[turned], change[turned]
+    scale = float(np.sum(p * c) / max(np.sum(p * p), 1e-300))
+    return scale, int(np.sum(turned))
+
+
+def _steps(t, gyro, scale):
+    """Per-interval rotation matrices M_i with down_{i+1} = M_i down_i: the rotation vector of each
+    interval by the trapezoid rule with the two-sample coning term (omega_i x omega_i+1) dt^2 / 12,
+    then exactly, by Rodrigues (a first-order update drifts degrees in seconds of fast turning)."""
+    dt = np.diff(t)
+    rate = scale * np.asarray(gyro, float)
+    w = -(0.5 * (rate[1:] + rate[:-1]) * dt[:, None] +
+          np.cross(rate[:-1], rate[1:]) * (dt * dt / 12.0)[:, None])   # the vertical turns against the body
+    angle = np.linalg.norm(w, axis=1)
+    k = w / np.where(angle > 0, angle, 1.0)[:, None]
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(angle)[:, None, None], (1 - np.cos(angle))[:, None, None]
+    return np.eye(3) + s * K + c * (K @ K)
+
+
+def _pass(t, raw, steps, gain, reverse=False, initial=None):
+    """One complementary-filter pass from ``initial`` (else the first accelerometer direction);
+    ``gain`` per sample is the accelerometer's weight."""
+    n = len(t)
+    out = np.empty((n, 3))
+    M = steps.tolist()
+    r, gains = raw.tolist(), gain.tolist()
+    order = range(n - 1, -1, -1) if reverse else range(n)
+    down = None
+    for i in order:
+        if down is None:
+            down = list(initial) if initial is not None else r[i]
+        else:
+            if reverse:      # down_i = M_i^T down_{i+1}
+                m = M[i]
+                x, y, z = down
+                down = [m[0][0] * x + m[1][0] * y + m[2][0] * z, m[0][1] * x + m[1][1] * y + m[2][1] * z,
+                        m[0][2] * x + m[1][2] * y + m[2][2] * z]
+            else:
+                m = M[i - 1]
+                x, y, z = down
+                down = [m[0][0] * x + m[0][1] * y + m[0][2] * z, m[1][0] * x + m[1][1] * y + m[1][2] * z,
+                        m[2][0] * x + m[2][1] * y + m[2][2] * z]
+            a, q = gains[i], r[i]
+            down = [(1 - a) * v + a * w for v, w in zip(down, q)]
+            norm = math.sqrt(down[0] * down[0] + down[1] * down[1] + down[2] * down[2])
+            down = [v / norm for v in down]
+        out[i] = down
+    return out
+
+
+def _frames(steps):
+    """P_i with down_i = P_i g for a vector g fixed in the world: P_0 = I, P_i+1 = M_i P_i."""
+    P = np.empty((len(steps) + 1, 3, 3))
+    P[0] = np.eye(3)
+    for i, M in enumerate(steps):
+        P[i + 1] = M @ P[i]
+    return P
+
+
+def _calibrate_gyro(t, raw, gyro, still):
+    """The gyro with its bias and per-axis scale error removed, and (bias, scale), or None where the
+    data leave them undetermined or implausible.
+
+    Gravity is fixed in the world: with the rates integrated from the first sample, down_i = P_i g0
+    for one g0. A bias b and scale error s turn that into P_i (g0 - [g0]x (S_i b + T_i s)), S and T
+    the running integrals of P^T dt and P^T diag(omega) dt, so g0, b and s follow from all the
+    accelerometer's directions at once by Gauss-Newton (the hand's acceleration averages out over the
+    record). A bias and a scale error mimic each other on a steady roll: a prior of their typical
+    sizes keeps the combination the data cannot see at zero, where it changes nothing anyway."""
+    n = len(t)
+    if n < 40 or t[-1] - t[0] < GYRO_FIT_SECONDS:
+        return gyro, None
+    typical = np.array([GYRO_BIAS_TYPICAL] * 3 + [GYRO_SCALE_TYPICAL] * 3)
+    total = np.zeros(6)
+    stride = max(1, n // 2000)
+    for _ in range(3):
+        corrected = (gyro - total[:3]) / (1.0 + total[3:])
+        P = _frames(_steps(t, corrected, 1.0))
+        g0 = _unit(np.einsum("nji,nj->i", P, raw)[None, :])[0]
+        Pt = np.transpose(P[:-1], (0, 2, 1)) * np.diff(t)[:, None, None]
+        S = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt, axis=0)])[::stride]
+        T = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt * corrected[:-1, None, :], axis=0)])[::stride]
+        Ps, rs = P[::stride], raw[::stride]
+        K = np.array([[0, -g0[2], g0[1]], [g0[2], 0, -g0[0]], [-g0[1], g0[0], 0]])
+        e1 = _unit(np.cross(g0, [1.0, 0.0, 0.0] if abs(g0[0]) < 0.9 else [0.0, 1.0, 0.0])[None, :])[0]
+        e2 = np.cross(g0, e1)
+        J = np.concatenate([np.einsum("nij,j->ni", Ps, e1)[:, :, None], np.einsum("nij,j->ni", Ps, e2)[:, :, None],
+                            -np.einsum("nij,jk,nkl->nil", Ps, K, S) * typical[:3],
+                            -np.einsum("nij,jk,nkl->nil", Ps, K, T) * typical[3:]], axis=2).reshape(-1, 8)
+        e = (rs - np.einsum("nij,j->ni", Ps, g0)).reshape(-1)
+        JJ, Je = J.T @ J, J.T @ e
+        x0 = np.linalg.solve(JJ + 1e-12 * np.trace(JJ) * np.eye(8), Je)
+        residual = (e - J @ x0).reshape(-1, 3)
+        # neighbouring samples share the hand's push: count independent stretches, not samples
+        noise2 = float(np.mean(residual ** 2)) * _correlated_samples(residual)
+        prior = noise2 * np.diag([0.0, 0.0] + [1.0] * 6)
+        x = np.linalg.solve(JJ + prior, Je)
+        total = total + x[2:] * typical
+    if np.max(np.abs(total[:3])) > MAX_GYRO_BIAS_FIT or np.max(np.abs(total[3:])) > MAX_GYRO_SCALE_FIT:
+        return gyro, None
+    # how the vertical moves with what is left uncertain in g0, bias and scale, at every sample
+    S = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt, axis=0)])
+    T = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt * corrected[:-1, None, :], axis=0)])
+    sensitivity = np.concatenate([np.einsum("nij,j->ni", P, e1)[:, :, None], np.einsum("nij,j->ni", P, e2)[:, :, None],
+                                  -np.einsum("nij,jk,nkl->nil", P, K, S) * typical[:3],
+                                  -np.einsum("nij,jk,nkl->nil", P, K, T) * typical[3:]], axis=2)
+    cov = noise2 * np.linalg.inv(JJ + prior)
+    return (gyro - total[:3]) / (1.0 + total[3:]), (tuple(total), sensitivity, cov)
+
+
+def _correlated_samples(residual):
+    """How many consecutive rows of ``residual`` make one independent one: 1 + 2 * the sum of the
+    autocorrelation while it stays positive, the largest over the columns."""
+    n = len(residual)
+    out = 1.0
+    for x in residual.T:
+        x = x - x.mean()
+        spectrum = np.fft.rfft(x, 2 * n)
+        acf = np.fft.irfft(spectrum * np.conj(spectrum))[:n]
+        if not acf[0] > 0:
+            continue
+        acf = acf / acf[0]
+        stop = np.flatnonzero(acf[1:n // 4] <= 0)
+        end = 1 + (int(stop[0]) if len(stop) else n // 4 - 1)
+        out = max(out, 1.0 + 2.0 * float(np.sum(acf[1:end])))
+    return out
+
+
+def _error_estimate(residual, frames, dt):
+    """The blend's tilt error from the accelerometer's residual: in a fixed frame the complementary
+    filter is a low pass of time constant FILTER_SECONDS, and the forward-backward blend keeps its
+    real part, 1 / (1 + (2 pi f tau)^2), with no phase."""
+    world = np.einsum("nji,nj->ni", frames, residual)
+    n = len(world)
+    f = np.fft.rfftfreq(2 * n, dt)
+    response = 1.0 / (1.0 + (2 * math.pi * f * FILTER_SECONDS) ** 2)
+    mean = world.mean(axis=0)
+    filtered = np.fft.irfft(np.fft.rfft(world - mean, 2 * n, axis=0) * response[:, None], 2 * n, axis=0)[:n] + mean
+    return np.einsum("nij,nj->ni", frames, filtered)
+
+
+def _smooth_rows(X, width):
+    return np.column_stack([_smooth(X[:, k], width) for k in range(X.shape[1])])
+
+
+def _smooth(x, width):
+    if width <= 1 or len(x) < 2:
+        return x
+    kernel = np.ones(width) / width
+    pad = width // 2
+    padded = np.concatenate([np.full(pad, x[0]), x, np.full(width - 1 - pad, x[-1])])
+    return np.convolve(padded, kernel, mode="valid")
+
+
+def vertical(samples, gyro_consistent=None):
+    """The ``Vertical`` of ``samples`` (with accelerometer columns; gyro and times where recorded).
+    ``gyro_consistent``: what an earlier check of the same device found, used where these samples
+    turned too little for a check of their own."""
+    accel = np.asarray(samples.accel, float)
+    raw = _unit(-accel)
+    t = samples.t
+    timed = t is not None and len(t) > 2 and bool(np.all(np.diff(t) > 0))
+    notes = []
+    gyro = samples.gyro if timed else None
+    scale, consistent = None, None
+    if gyro is not None:
+        scale, windows = check_gyro(t, accel, gyro)
+        if scale is None:
+            consistent = gyro_consistent
+        else:
+            consistent = abs(scale - 1.0) <= GYRO_SCALE_TOLERANCE
+            if not consistent:
+                notes.append("the gyro disagrees with the accelerometer: its rates turn the vertical {:+.3f} "
+                             "times as far as the accelerometer saw it turn ({}); the vertical comes from still "
+                             "moments only".format(scale, _diagnosis(scale)))
+    still = still_mask(t if timed else None, accel, gyro, bool(consistent))
+    moments = len(_runs(still)) if timed else int(np.sum(still))
+    if gyro is None or not consistent:
+        sigma = np.full(len(raw), math.inf)
+        sigma[still] = _still_sigma(raw, still, t if timed else None)
+        return Vertical(raw, still.copy(), sigma, STILL_MIN_SECONDS, "still moments", consistent, scale, still,
+                        moments, notes)
+    n = len(raw)
+    down, error, sigma = np.array(raw), np.zeros((n, 3)), np.full(n, math.inf)
+    trusted = np.zeros(n, bool)
+    blocks, covs = [], []
+    gaps = np.flatnonzero(np.diff(t) > GAP_FACTOR * float(np.median(np.diff(t)))) + 1
+    for a, b in zip(np.concatenate([[0], gaps]), np.concatenate([gaps, [n]])):
+        # across a gap in the data nothing carries the vertical: each stretch stands alone
+        if t[b - 1] - t[a] < MIN_STRETCH_SECONDS:
+            continue
+        part = slice(a, b)
+        calibrated, calibration = _calibrate_gyro(t[part], raw[part], gyro[part], still[part])
+        if calibration is not None:
+            fitted = calibration[0]
+            if np.max(np.abs(fitted[:3])) > GYRO_BIAS_TYPICAL / 4 or np.max(np.abs(fitted[3:])) > GYRO_SCALE_TYPICAL / 4:
+                notes.append("a gyro bias of ({:+.4f}, {:+.4f}, {:+.4f}) rad/s and scale error of ({:+.2%}, {:+.2%}, "
+                             "{:+.2%}) were fitted against the accelerometer and removed".format(*fitted))
+            blocks.append((a, b, calibration[1]))
+            covs.append(calibration[2])
+        down[part], error[part], sigma[part] = _fuse(t[part], accel[part], raw[part], calibrated, still[part])
+        trusted[part] = True
+    sigma[still & trusted] = np.minimum(sigma[still & trusted], _still_sigma(raw, still & trusted, t)) \
+        if np.any(still & trusted) else sigma[still & trusted]
+    shared = None
+    if blocks:
+        k = 8 * len(blocks)
+        sensitivity = np.zeros((n, 3, k))
+        cov = np.zeros((k, k))
+        for j, ((a, b, sens), c) in enumerate(zip(blocks, covs)):
+            sensitivity[a:b, :, 8 * j:8 * j + 8] = sens
+            cov[8 * j:8 * j + 8, 8 * j:8 * j + 8] = c
+        shared = (sensitivity, cov)
+    return Vertical(down, trusted, sigma, FILTER_SECONDS, "gyro+accelerometer", consistent, scale, still, moments,
+                    notes, error, shared)
+
+
+def _fuse(t, accel, raw, gyro, still):
+    """(down, estimated error, 1-sigma tilt error) of the forward-backward complementary filter."""
+    steps = _steps(t, gyro, 1.0)
+    frames = _frames(steps)
+    dt = np.concatenate([[np.median(np.diff(t))], np.diff(t)])
+    a = np.linalg.norm(accel, axis=1)
+    g = float(np.median(a))
+    # the accelerometer is trusted less the more it reads off g (the hand pushing), more when still
+    tau = np.where(still, STILL_SECONDS, FILTER_SECONDS * (1.0 + (np.abs(a - g) / (STILL_ACCEL * g)) ** 2))
+    gain = np.minimum(1.0, dt / tau)
+    # gravity is fixed in the world: averaged over the whole record in the integrated frame, the
+    # accelerometer gives each pass a start free of the hand's push at its first sample
+    g0 = _unit(np.einsum("nji,nj->i", frames, raw)[None, :])[0]
+    forward = _pass(t, raw, steps, gain, initial=frames[0] @ g0)
+    backward = _pass(t, raw, steps, gain, reverse=True, initial=frames[-1] @ g0)
+    down = _unit(forward + backward)
+    error = _error_estimate(raw - down, frames, float(np.median(np.diff(t))))
+    width = max(1, int(round(FILTER_SECONDS / float(np.median(np.diff(t))))))
+    sigma = np.sqrt(_smooth(np.sum(error ** 2, axis=1) / 2.0, width) + ACCEL_NOISE_FLOOR ** 2)
+    return down, error, sigma
+
+
+def _still_sigma(raw, still, t):
+    """Tilt error of a still sample's accelerometer direction: its scatter within the still moment."""
+    if not np.any(still):
+        return np.zeros(0)
+    out = np.empty(int(np.sum(still)))
+    k = 0
+    for start, end in (_runs(still) if t is not None else [(i, i + 1) for i in np.flatnonzero(still)]):
+        seg = raw[start:end]
+        spread = float(np.sqrt(np.mean(np.sum((seg - _unit(seg.mean(axis=0))) ** 2, axis=1)) / 2)) \
+            if len(seg) > 1 else 0.0
+        out[k:k + len(seg)] = max(spread, ACCEL_NOISE_FLOOR)
+        k += len(seg)
+    return out
+
+
+def _diagnosis(scale):
+    if scale < 0:
+        return "a flipped sign" if abs(abs(scale) - 1) <= GYRO_SCALE_TOLERANCE else "a flipped sign and wrong scale"
+    if abs(scale * math.degrees(1.0) - 1.0) <= 0.15:
+        return "rates in deg/s where rad/s are expected"
+    return "a wrong scale or time base"
