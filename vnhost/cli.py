@@ -27,7 +27,8 @@ import click
 
 from . import __version__
 from .errors import (ConfigError, Interrupted, NoDeviceError, NoResponseError, NotEnoughDataError,
-                     PortBusyError, PortError, ProtocolError, RejectedError, VnhostError)
+                     PortBusyError, PortError, ProtocolError, RejectedError, VnhostError,
+                     interrupted_text)
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -70,7 +71,7 @@ def exit_code(exc):
 
 
 def _raise_interrupted(signum, _frame):
-    raise Interrupted(signum, "interrupted by {}".format(signal.Signals(signum).name))
+    raise Interrupted(signum)
 
 
 def _check_baud(_ctx, _param, value):
@@ -475,33 +476,11 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     if as_json:
         click.echo(text)
     else:
-        click.echo(_describe_report(report))
+        from .summary import describe_report
+        click.echo(describe_report(report))
     failure = runner.machine.failure
     if report["status"] != "passed" and failure is not None:
         raise failure.kind(failure.message)
-
-
-def _describe_verification(v):
-    """One line of the verification metrics, as calibrate and check print them."""
-    return "norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading bound {:.2f} deg".format(
-        v["norm_std_pct"], v["norm_half_range_pct"], "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
-        "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"], v["heading_error_bound_deg"])
-
-
-def _describe_report(r):
-    lines = ["status: {}{}".format(r["status"], " ({})".format(r["reason"]) if r["reason"] else ""),
-             r["message"]]
-    if r["source"]:
-        lines.append("source: {} ({})".format(r["source"], r["source_reason"]))
-    v = r["verification"]
-    if v:
-        lines.append("verification: " + _describe_verification(v))
-    if r["solution"]:
-        lines.append("register 23: C = {} B = {}".format(
-            [[round(x, 6) for x in row] for row in r["solution"]["C"]], [round(x, 6) for x in r["solution"]["B"]]))
-    lines.append("applied: {}, persisted: {}, backup: {}".format(r["applied"], r["persisted"], r["backup"]))
-    lines += ["note: " + n for n in r["notes"]]
-    return "\n".join(lines)
 
 
 @cli.command("check")
@@ -536,15 +515,8 @@ def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_js
     if as_json:
         click.echo(_json(report))
     else:
-        click.echo("status: {}".format(report["status"]))
-        click.echo(report["message"])
-        v = report["verification"]
-        if v:
-            click.echo(_describe_verification(v))
-        if report.get("residual_hard_iron") is not None:
-            click.echo("residual hard iron: [{}] G".format("  ".join("%+.5f" % x for x in report["residual_hard_iron"])))
-        click.echo("samples: {} over {:.0f} s ({}); the field turned {:.0f} deg".format(
-            report["samples"], report["seconds"], report["source"], report["sweep_deg"]))
+        from .summary import describe_check
+        click.echo(describe_check(report))
     if report["status"] == "degraded":
         raise RejectedError(report["message"])
     if report["status"] == "not_enough_motion":
@@ -704,14 +676,14 @@ def main(argv=None):
         return exc.exit_code
     except click.exceptions.Abort:
         _ensure_logging()
-        log.error("interrupted")
+        log.error("%s", interrupted_text(signal.SIGINT))
         return EXIT_SIGNAL[signal.SIGINT]
     except click.ClickException as exc:
         exc.show()
         return EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code
     except KeyboardInterrupt:
         _ensure_logging()
-        log.error("interrupted")
+        log.error("%s", interrupted_text(signal.SIGINT))
         return EXIT_SIGNAL[signal.SIGINT]
     except VnhostError as exc:
         _ensure_logging()

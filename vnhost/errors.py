@@ -85,9 +85,19 @@ class NotEnoughDataError(VnhostError):
     """Not enough data to judge (for example, the device did not move)."""
 
 
+def interrupted_text(signum):
+    """The one wording for a run stopped by a signal: "interrupted (SIGINT, Ctrl-C)"."""
+    import signal
+    try:
+        name = signal.Signals(signum).name
+    except ValueError:
+        name = "signal %d" % signum
+    return "interrupted ({})".format(name + ", Ctrl-C" if name == "SIGINT" else name)
+
+
 class Interrupted(VnhostError):
     """Stopped by a signal; ``signum`` says which."""
 
-    def __init__(self, signum, message="interrupted"):
+    def __init__(self, signum, message=None):
         self.signum = signum
-        super().__init__(message)
+        super().__init__(message or interrupted_text(signum))

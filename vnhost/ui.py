@@ -6,41 +6,66 @@ and ``LogUI`` are the front ends the calibration runner talks to (``event``, ``p
 """
 
 import logging
+import os
 import sys
 
 log = logging.getLogger("vnhost")
+_INTERRUPTED = object()
 
 
 class Progress:
     """Progress on stderr: one line rewritten in place at a terminal, else a log line every few
-    seconds (so that under systemd it carries its journald priority)."""
+    seconds (so that under systemd it carries its journald priority).
+
+    At a terminal the line is cut to the terminal's width, measured before every rewrite (so a
+    resize, SIGWINCH, takes effect at the next one), and never reaches the last column (where a
+    terminal wraps). Advice (which way to turn) goes on a line of its own, printed when it changes.
+    """
 
     EVERY = 5.0
+    FALLBACK_COLUMNS = 80
 
     def __init__(self, stream=None):
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty()
         self._last = None
-        self._width = 0
+        self._drawn = False
+        self._advice = None
 
-    def show(self, elapsed, text):
+    def columns(self):
+        try:
+            columns = os.get_terminal_size(self.stream.fileno()).columns
+        except (AttributeError, ValueError, OSError):
+            return self.FALLBACK_COLUMNS
+        return columns if columns > 0 else self.FALLBACK_COLUMNS
+
+    def show(self, elapsed, text, advice=None):
         if not log.isEnabledFor(logging.INFO):  # -q
             return
         if self.tty:
-            line = text.ljust(self._width)
-            self._width = len(text)
-            self.stream.write("\r" + line)
+            if advice and advice != self._advice:
+                self.done()
+                self.stream.write(advice + "\n")
+            self._advice = advice
+            self.stream.write("\r" + fit(text, self.columns() - 1) + "\x1b[K")
             self.stream.flush()
+            self._drawn = True
         elif self._last is None or elapsed - self._last >= self.EVERY:
             self._last = elapsed
-            log.info("%s", text)
+            log.info("%s", text + ("; " + advice if advice else ""))
 
     def done(self):
         """End the line being rewritten, so that what follows starts on a line of its own."""
-        if self.tty and self._width:
+        if self.tty and self._drawn:
             self.stream.write("\n")
             self.stream.flush()
-        self._width = 0
+        self._drawn = False
+
+
+def fit(text, width):
+    """``text`` cut to ``width`` characters, "..." marking the cut."""
+    width = max(width, 4)
+    return text if len(text) <= width else text[:width - 3].rstrip() + "..."
 
 
 def coverage_text(mags):
@@ -66,6 +91,8 @@ class TerminalUI:
         "rollback": "Restoring the registers as they were...",
     }
 
+    interrupt_fd = None   # set by the runner: readable once a signal arrived
+
     def __init__(self, stream=None, stdin=None, max_norm_variation=1.0):
         self.stream = stream or sys.stderr
         self.stdin = stdin or sys.stdin
@@ -87,7 +114,7 @@ class TerminalUI:
         elif what == "rotate":
             self._say(self.WORDS["rotate"])
         elif what == "coverage":
-            self.progress.show(0, live_line(machine))
+            self.progress.show(0, *live_line(machine))
         elif what == "phase verify":
             self._say(self.WORDS["verify"].format(self.max_norm_variation))
         elif what == "hold still" and what not in self._said:
@@ -97,22 +124,43 @@ class TerminalUI:
             self._say(self.WORDS["rollback"])
 
     def prompt(self, key, text):
+        """Wait for a line, or for a signal (the runner's self-pipe, ``interrupt_fd``): None then."""
         self._say(text)
-        line = self.stdin.readline()
+        line = self._read_line(None)
+        if line is _INTERRUPTED:
+            self.stream.write("\n")  # past the terminal's "^C"
+            return None
         if not line:
             return None
-        return "no" if line.strip().lower().startswith("n") else "enter"
+        return "no" if line.strip().lower().startswith(b"n") else "enter"
 
     def enter_pressed(self):
+        line = self._read_line(0)
+        return line is not None and line is not _INTERRUPTED
+
+    def _read_line(self, timeout):
+        """What the terminal gives in one read (a line, in canonical mode; b"" at the end of input),
+        ``_INTERRUPTED`` once a signal arrived, None when nothing came within ``timeout`` (None: no
+        limit)."""
+        import os
         import select
         try:
-            ready, _, _ = select.select([self.stdin], [], [], 0)
+            fd = self.stdin.fileno()
+        except (AttributeError, ValueError, OSError):
+            return None if timeout == 0 else (self.stdin.readline() or "").encode()
+        watched = [fd] + ([self.interrupt_fd] if self.interrupt_fd is not None else [])
+        try:
+            ready, _, _ = select.select(watched, [], [], timeout)
         except (ValueError, OSError):
-            return False
-        if ready:
-            self.stdin.readline()
-            return True
-        return False
+            return None
+        if self.interrupt_fd is not None and self.interrupt_fd in ready:
+            return _INTERRUPTED
+        if fd not in ready:
+            return None
+        try:
+            return os.read(fd, 4096)
+        except OSError:
+            return b""
 
 
 class LogUI:
@@ -127,7 +175,7 @@ class LogUI:
             self.progress.done()
             log.info("%s (%d %%)", what, machine.progress)
         elif what == "coverage":
-            self.progress.show(len(machine.samples) / 40.0, live_line(machine))
+            self.progress.show(len(machine.samples) / 40.0, *live_line(machine))
 
     def prompt(self, key, text):
         return None
@@ -137,6 +185,7 @@ class LogUI:
 
 
 def live_line(machine):
+    """The live line while collecting, and the advice (None once there is nothing to advise)."""
     from .procedure.machine import TARGET_PREDICTED_DEG
     cov = machine.coverage
     bins = "".join("#" if b else "." for b in cov.get("bins", [0] * 8))
@@ -144,6 +193,7 @@ def live_line(machine):
     text = "bins [{}] {}/8, grid {:.0f} %, predicted heading error {}, progress {} %".format(
         bins, cov.get("bins_filled", 0), cov.get("grid_filled_pct", 0.0),
         "{:.2f} deg".format(predicted) if predicted != float("inf") else "-", machine.progress)
+    advice = None
     if cov.get("bins_filled", 0) < 8 or predicted > TARGET_PREDICTED_DEG:
-        text += "; " + cov.get("suggestion", "turn the device slowly in every direction")
-    return text
+        advice = "Next: " + cov.get("suggestion", "turn the device slowly in every direction")
+    return text, advice

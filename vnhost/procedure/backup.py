@@ -22,6 +22,8 @@ from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, Calculat
 BACKED_UP = (MagCompensation, MagCalControl, AsyncDataOutputType, AsyncDataOutputFrequency,
              CommunicationProtocolControl, CalculatedMagCal)
 FORMAT = 1
+FOLD_NOTE = ("register 47 cannot be written back: the backed-up on-board solution was folded into "
+             "register 23 and HSIOutput set to register 23 only, which gives the same output")
 
 
 def backup_data(info, registers, port=None):
@@ -106,8 +108,7 @@ def restore_plan(saved, generation, current47=None):
         if reg47 is not None and (current47 is None or not same(current47, reg47)):
             reg23 = fold(reg23, reg47)
             reg44 = reg44.replace(generation, output=HsiOutput.REGISTER_23)
-            note = ("register 47 cannot be written back: the backed-up on-board solution was folded into "
-                    "register 23 and HSIOutput set to register 23 only, which gives the same output")
+            note = FOLD_NOTE
     plan = [reg23, reg44]
     plan += [saved[cls] for cls in (AsyncDataOutputType, AsyncDataOutputFrequency, CommunicationProtocolControl)
              if cls in saved]

@@ -3,7 +3,9 @@
 The runner does what the machine asks: register operations through the device, listening to the
 asynchronous output, prompts through a front end, the backup file. Signals only set a flag, which
 is checked between operations, so a register write is never cut in half; the first SIGINT or
-SIGTERM turns into the machine's rollback, later ones are ignored until the rollback is done.
+SIGTERM turns into the machine's rollback, later ones are ignored until the rollback is done. The
+handler also writes a byte to a self-pipe, whose read end a front end with an ``interrupt_fd``
+attribute gets, so that a prompt waiting for a line returns at once (``select`` on both).
 
 ``calibrate(device, options)`` is the blocking convenience; a host controller that has its own loop
 uses ``Calibration`` directly (see its docstring) and does these few things itself.
@@ -46,10 +48,16 @@ class Runner:
         self.ui = ui or Quiet()
         self.signal = None
         self._seen_events = 0
+        self._wake = None
 
     def _on_signal(self, signum, _frame):
         if self.signal is None:
             self.signal = signum
+        if self._wake is not None:
+            try:
+                os.write(self._wake[1], b"!")
+            except OSError:  # full or closed: the flag is what counts
+                pass
 
     def run(self):
         """Run to the end; returns the report. Installs SIGINT/SIGTERM handlers for the duration."""
@@ -59,11 +67,22 @@ class Runner:
                 previous[signum] = signal.signal(signum, self._on_signal)
             except ValueError:  # not the main thread: the caller handles signals
                 pass
+        if previous:
+            self._wake = os.pipe()
+            os.set_blocking(self._wake[1], False)
+            if hasattr(self.ui, "interrupt_fd"):
+                self.ui.interrupt_fd = self._wake[0]
         try:
             return self._loop()
         finally:
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
+            if self._wake is not None:
+                if getattr(self.ui, "interrupt_fd", None) == self._wake[0]:
+                    self.ui.interrupt_fd = None
+                for fd in self._wake:
+                    os.close(fd)
+                self._wake = None
 
     def _now(self):
         return self.device.clock.now()
@@ -76,14 +95,15 @@ class Runner:
             self._events()
             if self.signal is not None and not aborted:
                 aborted = True
-                from ..errors import Interrupted
-                name = signal.Signals(self.signal).name
-                replacement = m.abort(self._now(), "interrupted", "interrupted by {}".format(name),
+                from ..errors import Interrupted, interrupted_text
+                replacement = m.abort(self._now(), "interrupted", interrupted_text(self.signal),
                                       kind=lambda message, s=self.signal: Interrupted(s, message))
                 if replacement is not None:
                     action = replacement
                     continue
             kwargs = self._do(action)
+            if isinstance(action, Prompt) and self.signal is not None and not aborted:
+                continue  # the prompt was cut short: roll back rather than take its answer
             action = m.step(self._now(), **kwargs)
         self._events()
         return action.report
@@ -142,7 +162,7 @@ def calibrate(device, options=None, backup_dir=None, ui=None, port=None):
 def restore_backup(device, path, force=False):
     """Write a backup file's registers back (or their folded equivalent). Idempotent: registers that
     already hold the backed-up value are left alone. Returns a list of what was done."""
-    from ..registers import CalculatedMagCal
+    from ..registers import CalculatedMagCal, MagCalControl
     from .backup import read_backup, restore_plan, same
     saved, data = read_backup(path)
     info = device.info or device.identify()
@@ -155,9 +175,18 @@ def restore_backup(device, path, force=False):
         if not same(device.read_register(type(value)), value):
             device.write_register(value)
             done.append("register {} restored".format(type(value).id))
+    folded = None
+    if note:
+        backed = saved[MagCalControl]
+        folded = ("the backup's output used the on-board solution (register 44 HSIOutput {}), and register 47, "
+                  "read-only, no longer holds the backed-up one: so the device holds it folded into register 23, "
+                  "with HSIOutput {} (register 23 only), which gives the same output".format(
+                      backed.hsi_output, plan[1].hsi_output))
     if not done:
-        return ["the device already matches the backup" + (" (its register 47 folded into 23)" if note else "")]
-    return ([note] if note else []) + done
+        if folded:
+            return ["the device's output already matches the backup's, in folded form (nothing written): " + folded]
+        return ["the device already matches the backup (nothing written)"]
+    return ([folded] if folded else []) + done
 
 
 def apply_solution(device, C, B, backup_dir=None, persist=False, port=None):
