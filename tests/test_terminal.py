@@ -1,0 +1,115 @@
+"""A person at a real terminal (a pseudo-terminal of 100 columns): Ctrl-C at every prompt and while
+collecting, the live line's width, a resize.
+
+Ctrl-C is the byte ``\\x03`` typed into the terminal, which its line discipline turns into SIGINT
+for the foreground process group, as for a person. The simulator runs as ``vnhost sim`` in another
+process where the registers must be read afterwards, in-process (virtual time) where the report
+says it.
+"""
+
+import json
+import re
+import time
+
+import pytest
+
+from terminal import Terminal, screen_lines
+from test_cli import SimProcess, vnhost
+from test_cli_calibrate import output_of, same_output
+
+COLUMNS = 100
+
+
+def _info(path):
+    result = vnhost("info", "--port", path, "--json")
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def _interrupt(term):
+    """Ctrl-C; returns the exit status and the seconds it took to exit."""
+    start = time.monotonic()
+    term.send(b"\x03")
+    code = term.wait(10)
+    return code, time.monotonic() - start
+
+
+def _live_lines(text):
+    """The live lines as drawn by vnhost (the "^C" after one is the terminal's own echo)."""
+    return [piece.replace("^C", "") for piece in screen_lines(text) if piece.startswith("bins [")]
+
+
+def test_ctrl_c_at_the_first_prompt_exits_130_at_once(tmp_path):
+    with SimProcess("--speed", "1") as sim:
+        before = _info(sim.path)
+        with Terminal(["calibrate", "--port", sim.path], tmp_path, columns=COLUMNS) as term:
+            term.expect(rb"ready to be rotated, then press Enter", 30)
+            time.sleep(0.3)
+            code, took = _interrupt(term)
+            text = term.text
+        after = _info(sim.path)
+    assert code == 130, text[-2000:]
+    assert took < 2.0, took
+    assert same_output(output_of(before), output_of(after))
+    assert "status: aborted (interrupted)" in text
+    assert re.search(r"device: (unchanged|restored)", text), text[-2000:]
+    assert text.count("interrupted (SIGINT, Ctrl-C)") >= 1 and "interrupted by" not in text
+
+
+def test_ctrl_c_while_collecting_restores_and_says_so_and_the_line_fits(tmp_path):
+    with SimProcess("--speed", "1", "--seed", "3") as sim:
+        before = _info(sim.path)
+        with Terminal(["calibrate", "--port", sim.path], tmp_path, columns=COLUMNS) as term:
+            term.expect(rb"then press Enter", 30)
+            term.send(b"\n")
+            term.expect(rb"\rbins \[", 30)
+            term.resize(70)                      # SIGWINCH: the next rewrites fit 70 columns
+            mark = len(term.output)
+            seen = term.expect(rb"\rbins \[[^\r\n]*\x1b\[K", 30, start=mark)
+            term.expect(rb"\rbins \[[^\r\n]*\x1b\[K", 30, start=seen)
+            code, took = _interrupt(term)
+            text = term.text
+            after_resize = term.output[mark:].decode("utf-8", "replace")
+        after = _info(sim.path)
+    assert code == 130, text[-2000:]
+    assert took < 2.0, took
+    assert same_output(output_of(before), output_of(after))
+    assert "Restoring the registers" in text
+    assert "device: restored from the backup" in text and "restored: True" in text
+    live = _live_lines(text)
+    assert live and all(len(line) < COLUMNS for line in live), max(live, key=len)
+    resized = _live_lines(after_resize)[1:]
+    assert resized and all(len(line) < 70 for line in resized), resized
+    advice = [piece for piece in screen_lines(text) if piece.startswith("Next: ")]
+    assert all(a != b for a, b in zip(advice, advice[1:]))   # said again only when it changes
+
+
+@pytest.mark.parametrize("columns", [COLUMNS, 40])
+def test_every_rewritten_line_fits_the_terminal(tmp_path, columns):
+    with Terminal(["calibrate", "--port", "vnsim://?speed=max&seed=3", "--no-persist"], tmp_path,
+                  columns=columns) as term:
+        term.expect(rb"then press Enter", 30)
+        term.send(b"\n")
+        code = term.wait(120)
+        text = term.text
+    assert code == 0, text[-2000:]
+    rewritten = [piece for line in text.split("\n") for piece in line.split("\r")[1:]]
+    rewritten = [re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", p) for p in rewritten]
+    assert rewritten and all(len(p) < columns for p in rewritten), max(rewritten, key=len)
+    assert "device: calibrated" in text and "NOT written to flash" in text
+
+
+def test_ctrl_c_at_the_save_prompt_rolls_back(tmp_path):
+    with Terminal(["calibrate", "--port", "vnsim://?speed=max&seed=3", "--report", str(tmp_path / "r.json")],
+                  tmp_path, columns=COLUMNS) as term:
+        term.expect(rb"then press Enter", 30)
+        term.send(b"\n")
+        term.expect(rb"Hold the device still, then press Enter to save", 120)
+        time.sleep(0.3)
+        code, took = _interrupt(term)
+        text = term.text
+    assert code == 130, text[-2000:]
+    assert took < 2.0, took
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["status"] == "aborted" and report["restored"] and not report["persisted"]
+    assert "device: restored from the backup" in text
