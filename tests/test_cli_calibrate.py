@@ -91,7 +91,8 @@ def test_apply_refuses_a_solution_not_in_gauss(tmp_path):
 
 @pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_during_collection_restores_the_output(tmp_path, signum, code):
-    with SimProcess("--speed", "10") as sim:
+    # moving only once told to: a factory device (HSIMode RUN) that moves changes its own output
+    with SimProcess("--speed", "10", "--motion-start", "reset") as sim:
         before = json.loads(vnhost("info", "--port", sim.path, "--json").stdout)
         proc = subprocess.Popen([sys.executable, "-m", "vnhost", "calibrate", "--port", sim.path, "--yes",
                                  "--backup-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -7,6 +7,7 @@ import pytest
 
 from simtools import Bench, messages, replies
 from vnhost.sim.motion import make_motion, write_motion_file
+from vnhost.sim.options import AUTO_START_SECONDS
 from vnhost.geometry import compose
 from vnhost.sim.truth import Truth
 from vnhost.geometry import matrix_from_ypr
@@ -148,7 +149,7 @@ def test_hand_held_acceleration_is_a_few_tenths():
 
 
 def test_motion_starts_at_the_reset():
-    bench = Bench(motion="tumble", seed=1)
+    bench = Bench(motion="tumble", seed=1, motion_start="reset")
     early = messages(bench.run(10))
     yaws = [m.values["ypr"][0] for m in early]
     assert max(yaws) - min(yaws) < 15          # held, swaying a little
@@ -156,6 +157,25 @@ def test_motion_starts_at_the_reset():
     later = messages(bench.run(20))
     yaws = [m.values["ypr"][0] for m in later]
     assert max(yaws) - min(yaws) > 90
+
+
+def test_motion_starts_by_default_at_the_reset_or_soon_after_the_first_command():
+    told = Bench(motion="tumble", seed=1)
+    told.send("RRG,1", at=1.0)
+    told.run(2.0)
+    told.calibrate_onboard()                     # told to turn before the delay is up: turns from then
+    yaws = [m.values["ypr"][0] for m in messages(told.run(2.0 + 20))]
+    assert max(yaws) - min(yaws) > 90
+    assert told.sim.motion.start == 2.0
+    untold = Bench(motion="tumble", seed=1)      # a check, a recording: nobody resets the estimator
+    untold.run(8.0)
+    assert untold.sim.motion.start is None       # no host yet: held still
+    untold.send("RRG,1")
+    early = messages(untold.run(8.0 + AUTO_START_SECONDS - 0.1))
+    assert max(m.values["ypr"][0] for m in early) - min(m.values["ypr"][0] for m in early) < 15
+    later = messages(untold.run(8.0 + AUTO_START_SECONDS + 20))
+    assert max(m.values["ypr"][0] for m in later) - min(m.values["ypr"][0] for m in later) > 90
+    assert untold.sim.motion.start == 8.0 + AUTO_START_SECONDS
 
 
 def test_motion_can_start_at_a_set_time():

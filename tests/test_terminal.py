@@ -3,8 +3,8 @@ collecting, the live line's width, a resize.
 
 Ctrl-C is the byte ``\\x03`` typed into the terminal, which its line discipline turns into SIGINT
 for the foreground process group, as for a person. The simulator runs as ``vnhost sim`` in another
-process where the registers must be read afterwards, in-process (virtual time) where the report
-says it.
+process where the registers must be read afterwards (moving only once told to: a factory device,
+HSIMode RUN, that moves changes its own output), in-process (virtual time) where the report says it.
 """
 
 import json
@@ -40,7 +40,7 @@ def _live_lines(text):
 
 
 def test_ctrl_c_at_the_first_prompt_exits_130_at_once(tmp_path):
-    with SimProcess("--speed", "1") as sim:
+    with SimProcess("--speed", "1", "--motion-start", "reset") as sim:
         before = _info(sim.path)
         with Terminal(["calibrate", "--port", sim.path], tmp_path, columns=COLUMNS) as term:
             term.expect(rb"ready to be rotated, then press Enter", 30)
@@ -57,7 +57,7 @@ def test_ctrl_c_at_the_first_prompt_exits_130_at_once(tmp_path):
 
 
 def test_ctrl_c_while_collecting_restores_and_says_so_and_the_line_fits(tmp_path):
-    with SimProcess("--speed", "1", "--seed", "3") as sim:
+    with SimProcess("--speed", "1", "--seed", "3", "--motion-start", "reset") as sim:
         before = _info(sim.path)
         with Terminal(["calibrate", "--port", sim.path], tmp_path, columns=COLUMNS) as term:
             term.expect(rb"then press Enter", 30)

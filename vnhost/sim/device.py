@@ -19,7 +19,7 @@ from ..protocol import ASYNC_RATES, ASYNC_TYPES, BAUD_RATES, checksum8, crc16
 from ..registers import HSI_MODE_WIRE, HSI_OUTPUT_WIRE, REGISTERS, HsiMode, HsiOutput, firmware_generation
 from .estimator import TICK, OnboardEstimator
 from .motion import make_motion
-from .options import from_mapping
+from .options import AUTO_START_SECONDS, from_mapping
 from .profiles import PROFILES
 from .truth import Truth
 from ..geometry import quaternion_from_matrix, ypr_from_matrix
@@ -76,7 +76,9 @@ class SimulatedVN100:
         seeds = np.random.SeedSequence(o["seed"]).spawn(4)
         world_rng, self.rng, self._rng_reads, self._rng_faults = (np.random.default_rng(s) for s in seeds)
         self.world = world if world is not None else make_world(o, world_rng)
-        start = None if o["motion_start"] == "reset" else o["motion_start"]
+        start = None if o["motion_start"] in ("auto", "reset") else o["motion_start"]
+        self._auto_start = o["motion_start"] == "auto" and motion is None
+        self._first_command = None
         self.motion = motion if motion is not None else make_motion(o["motion"], start)
         self.truth = Truth(self.world)
         self.estimator = OnboardEstimator(use_gravity=o["estimator"] == "gravity")
@@ -165,6 +167,9 @@ class SimulatedVN100:
 
     def _advance(self, now):
         """Run estimator ticks, async samples and faults due up to ``now``, in time order."""
+        if self._auto_start and self.motion.start is None and self._first_command is not None \
+                and now >= self._first_command + AUTO_START_SECONDS:
+            self.motion.start_at(self._first_command + AUTO_START_SECONDS)
         self.last_time = max(self.last_time, now)
         while True:
             fault_t = self._faults[0][0] if self._faults else math.inf
@@ -293,6 +298,8 @@ class SimulatedVN100:
         if not parts[0].startswith("VN"):
             return self._error(E_COMMAND, now)
         self.received.append((now, text))
+        if self._first_command is None:
+            self._first_command = now
         handler = getattr(self, "_cmd_" + parts[0][2:], None)
         if handler is None:
             return self._error(E_COMMAND, now)

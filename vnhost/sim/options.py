@@ -60,12 +60,17 @@ def _motion(text):
 _motion.choices = ("tumble", "axes", "planar", "hemisphere", "still", "file:PATH")
 
 
+#: motion_start=auto: a device nobody told to turn (no estimator reset) is picked up this long after
+#: the host's first command
+AUTO_START_SECONDS = 5.0
+
+
 def _start(text):
-    if str(text).lower() == "reset":
-        return "reset"
+    if str(text).lower() in ("auto", "reset"):
+        return str(text).lower()
     value = float(text)
     if value < 0:
-        raise ValueError("reset, or seconds from the start")
+        raise ValueError("auto, reset, or seconds from the start")
     return value
 
 
@@ -116,7 +121,10 @@ OPTIONS = (
     Option("seed", int, 1, "random seed: the same seed and input give the same bytes"),
     Option("speed", _speed, 1.0, "simulated seconds per wall second, or max (virtual time)"),
     Option("motion", _motion, "tumble", "motion script"),
-    Option("motion_start", _start, "reset", "when the motion starts: reset (of the estimator) or seconds"),
+    Option("motion_start", _start, "auto",
+           "when the motion starts: auto (at the estimator reset, as a person turns when told to, or "
+           "{:g} s after the host's first command if that is sooner: a check, a recording, a dry run), "
+           "reset (only then), or seconds from the start".format(AUTO_START_SECONDS)),
     Option("estimator", _choice("magnetometer", "gravity"), "magnetometer",
            "on-board estimator: magnetometer-only (symmetric register 47) or gravity-aligned"),
     Option("hsi_reset", _choice("profile", "previous", "run"), "profile",
