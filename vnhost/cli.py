@@ -26,6 +26,7 @@ import sys
 import click
 
 from . import __version__
+from .clihelp import MAX_SECONDS, PORT_CODES, Number, env_hint, exits, from_env, number_option
 from .errors import (ConfigError, Interrupted, NoDeviceError, NoResponseError, NotEnoughDataError,
                      PortBusyError, PortError, ProtocolError, RejectedError, VnhostError,
                      interrupted_text)
@@ -74,41 +75,16 @@ def _raise_interrupted(signum, _frame):
     raise Interrupted(signum)
 
 
-def _check_baud(_ctx, _param, value):
+def _check_baud(ctx, param, value):
     from .protocol import BAUD_RATES
     if value is not None and value not in BAUD_RATES:
-        raise click.BadParameter("not a VN-100 rate ({})".format(", ".join(map(str, BAUD_RATES))))
+        raise click.BadParameter("{} is not a VN-100 rate ({}){}".format(
+            value, ", ".join(map(str, BAUD_RATES)), env_hint(ctx, param)), ctx, param)
     return value
 
 
-class Number(click.ParamType):
-    """A finite number within bounds (click's FloatRange takes inf and nan, and click 7 has no open
-    bounds)."""
-
-    name = "number"
-
-    def __init__(self, low=None, high=None, low_open=False, integer=False):
-        self.low, self.high, self.low_open, self.integer = low, high, low_open, integer
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            number = value
-        else:
-            try:
-                number = int(value, 10) if self.integer else float(value)
-            except (TypeError, ValueError):
-                self.fail("{!r} is not {}".format(value, "an integer" if self.integer else "a number"), param, ctx)
-        if number != number or number in (float("inf"), float("-inf")):
-            self.fail("{!r} is not a finite number".format(value), param, ctx)
-        if self.low is not None and (number < self.low or (self.low_open and number == self.low)):
-            self.fail("{} must be {} {}".format(value, ">" if self.low_open else ">=", self.low), param, ctx)
-        if self.high is not None and number > self.high:
-            self.fail("{} must be <= {}".format(value, self.high), param, ctx)
-        return number
-
-
 def port_options(func):
-    func = click.option("--baud", type=int, envvar="VNHOST_BAUD", callback=_check_baud,
+    func = click.option("--baud", type=Number(integer=True), envvar="VNHOST_BAUD", callback=_check_baud,
                         help="Baud rate to try first (env VNHOST_BAUD); others are tried after it.")(func)
     func = click.option("--port", "-p", required=True, envvar="VNHOST_PORT", metavar="PORT",
                         help="Serial device or pyserial URL, e.g. /dev/ttyUSB0 or vnsim:// "
@@ -140,8 +116,18 @@ def _keep(state_dir, kind, report, samples):
 
 
 def _open(port, baud):
+    """The device; a failure to open a port set in the environment names the variable."""
     from .device import Device
-    return Device.open(port, baud=baud)
+    try:
+        return Device.open(port, baud=baud)
+    except VnhostError as exc:
+        ctx = click.get_current_context(silent=True)
+        params = {p.name: p for p in (ctx.command.params if ctx else [])}
+        envvar = from_env(ctx, params["port"]) if "port" in params else None
+        if envvar and exc.args:
+            exc.args = ("{} (the port from the environment variable {}={})".format(exc.args[0], envvar, port),) \
+                + exc.args[1:]
+        raise
 
 
 class _Group(click.Group):
@@ -159,17 +145,15 @@ class _Group(click.Group):
         return super().get_command(ctx, name)
 
     def format_commands(self, ctx, formatter):
-        names = self.list_commands(ctx)
-        limit = formatter.width - 6 - max(len(n) for n in names)
+        """Each command's first sentence whole, wrapped to the terminal (never cut mid-sentence)."""
         rows = []
-        for name in names:
+        for name in self.list_commands(ctx):
             if name in self.lazy and name not in self.commands:
-                text = self.lazy[name][1]
-                rows.append((name, text if len(text) <= limit else text[:max(limit - 3, 0)].rstrip() + "..."))
+                rows.append((name, self.lazy[name][1]))
                 continue
             command = self.get_command(ctx, name)
             if command is not None and not getattr(command, "hidden", False):
-                rows.append((name, command.get_short_help_str(limit)))
+                rows.append((name, command.get_short_help_str(limit=1000)))
         if rows:
             with formatter.section("Commands"):
                 formatter.write_dl(rows)
@@ -185,6 +169,7 @@ def cli(verbose, quiet):
     setup(verbose, quiet)
 
 
+@exits(*PORT_CODES)
 @cli.command()
 @port_options
 @click.option("--json", "as_json", is_flag=True, help="One JSON object on stdout.")
@@ -205,6 +190,7 @@ def register():
     """Read or write one register."""
 
 
+@exits(*PORT_CODES)
 @register.command("read")
 @port_options
 @click.argument("reg", metavar="ID")
@@ -218,6 +204,7 @@ def register_read(port, baud, reg, as_json):
     _print_register(value, as_json)
 
 
+@exits(*PORT_CODES, e76="protocol error, or a read-back that differs from what was written")
 @register.command("write", context_settings={"ignore_unknown_options": True})
 @port_options
 @click.option("--no-verify", is_flag=True, help="Trust the device's echo; skip the read-back.")
@@ -254,9 +241,10 @@ def _print_register(value, as_json):
         click.echo("  {}: {}".format(key, item))
 
 
+@exits(66, *PORT_CODES, e66="the asynchronous output is off")
 @cli.command()
 @port_options
-@click.option("--seconds", type=Number(0.0), default=None,
+@number_option("--seconds", type=Number(0.0), default=None,
               help="Stop after this many seconds (default: until interrupted).")
 @click.option("--json", "as_json", is_flag=True, help="One JSON object per line.")
 def stream(port, baud, seconds, as_json):
@@ -300,9 +288,10 @@ def _print_async(message, start, as_json):
     click.echo("{:9.3f} VN{} {}".format(t or 0.0, message.kind, " ".join(parts)))
 
 
+@exits(*PORT_CODES)
 @cli.command()
 @port_options
-@click.option("--seconds", type=Number(1.0), required=True, help="How long to record.")
+@number_option("--seconds", type=Number(1.0, MAX_SECONDS), required=True, help="How long to record, seconds.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, writable=True), required=True,
               help="Sample file to write (vnhost's CSV with # header lines).")
 def record(port, baud, seconds, output):
@@ -328,11 +317,12 @@ def _load(path):
     return read_samples(path)
 
 
+@exits(65, 78, e65="the fit is refused (planar, too little data): the message says why")
 @cli.command()
 @click.argument("path", metavar="FILE", type=click.Path(exists=True, dir_okay=False))
 @click.option("--model", type=click.Choice(["auto", "3", "6", "9", "12"]), default="auto", show_default=True,
               help="3 offsets only, 6 diagonal, 9 symmetric, 12 aligned with gravity.")
-@click.option("--dip", type=Number(-90, 90), default=None,
+@number_option("--dip", type=Number(-90, 90), default=None,
               help="Dip angle (degrees) for the heading prediction, when the data has no accelerometer.")
 @click.option("--format", "fmt", type=click.Choice(["json", "vn100", "magneto", "px4", "ardupilot", "matlab"]),
               default=None, help="Print the solution in another tool's convention.")
@@ -390,11 +380,12 @@ def _describe_solution(data):
     return "\n".join(rows)
 
 
+@exits(65, 78, e65="the norm varies by more than --max-norm-variation")
 @cli.command()
 @click.argument("path", metavar="FILE", type=click.Path(exists=True, dir_okay=False))
 @click.option("--solution", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Apply this solution (a fit -o file) to the data first.")
-@click.option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0,
+@number_option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0,
               show_default=True, help="AN012's limit on the norm's half-range, percent.")
 @click.option("--json", "as_json", is_flag=True, help="JSON on stdout.")
 def verify(path, solution, max_norm_variation, as_json):
@@ -422,19 +413,25 @@ def verify(path, solution, max_norm_variation, as_json):
             result["norm_half_range_pct"], max_norm_variation))
 
 
+@exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
+       e65="rejected (verification failed, planar motion...); device restored",
+       e66="not enough motion; the device is restored",
+       e74="I/O error, or the device lost mid-run (vnhost restore BACKUP)",
+       e130="interrupted by SIGINT (Ctrl-C); the device is restored",
+       e143="interrupted by SIGTERM; the device is restored")
 @cli.command()
 @port_options
 @click.option("--yes", "-y", is_flag=True, help="Never prompt: persist without asking (cron, systemd).")
 @click.option("--json", "as_json", is_flag=True, help="The report as JSON on stdout.")
 @click.option("--source", type=click.Choice(["auto", "onboard", "host"]), default="auto", show_default=True,
               help="Which solution is written: the on-board one (register 47), the host fit, or auto.")
-@click.option("--timeout", type=Number(10.0), default=120.0, show_default=True,
+@number_option("--timeout", type=Number(10.0, MAX_SECONDS), default=120.0, show_default=True,
               help="Maximum seconds of collection.")
-@click.option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0,
+@number_option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0,
               show_default=True, help="Verification limit on the norm's half-range, percent (AN012: 1).")
-@click.option("--max-dip-spread", type=Number(0.0, low_open=True), default=0.5, show_default=True,
+@number_option("--max-dip-spread", type=Number(0.0, low_open=True), default=0.5, show_default=True,
               help="Verification limit on the spread of the dip angle, degrees.")
-@click.option("--converge-rate", type=Number(1, 5, integer=True), default=5, show_default=True,
+@number_option("--converge-rate", type=Number(1, 5, integer=True), default=5, show_default=True,
               help="On-board estimator rate: 1 slow and accurate .. 5 fast (register 44).")
 @click.option("--no-persist", is_flag=True, help="Apply and verify, but do not write to flash (WNV).")
 @click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
@@ -483,13 +480,15 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
         raise failure.kind(failure.message)
 
 
+@exits(65, 66, *PORT_CODES, e0="healthy", e65="degraded: recalibrate",
+       e66="not enough motion to judge (a parked vehicle)")
 @cli.command("check")
 @port_options
-@click.option("--seconds", type=Number(5.0), default=60.0, show_default=True,
+@number_option("--seconds", type=Number(5.0, MAX_SECONDS), default=60.0, show_default=True,
               help="How long to listen while the device moves.")
-@click.option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0, show_default=True,
+@number_option("--max-norm-variation", type=Number(0.0, low_open=True), default=1.0, show_default=True,
               help="Degraded past this half-range of the norm, percent (AN012: 1).")
-@click.option("--max-dip-spread", type=Number(0.0, low_open=True), default=0.5, show_default=True,
+@number_option("--max-dip-spread", type=Number(0.0, low_open=True), default=0.5, show_default=True,
               help="Degraded past this spread of the dip angle, degrees.")
 @click.option("--json", "as_json", is_flag=True, help="The report as JSON on stdout.")
 @state_dir_option
@@ -523,10 +522,11 @@ def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_js
         raise NotEnoughDataError(report["message"])
 
 
+@exits(78)
 @cli.command()
 @state_dir_option
 @click.option("--serial", default=None, help="Only this sensor (serial number).")
-@click.option("--last", type=Number(1, integer=True), default=20, show_default=True,
+@number_option("--last", type=Number(1, integer=True), default=20, show_default=True,
               help="Show at most this many reports per sensor.")
 @click.option("--json", "as_json", is_flag=True, help="The rows as JSON on stdout.")
 def history(state_dir, serial, last, as_json):
@@ -536,6 +536,10 @@ def history(state_dir, serial, last, as_json):
     groups = {s: trend(records) for s, records in by_serial(load(state_dir, serial)).items()}
     if as_json:
         click.echo(_json({s: rows[-last:] for s, rows in groups.items()}))
+        return
+    if not groups and serial is not None and load(state_dir):
+        log.warning("no reports of serial number %s under %s (there are reports of %s)", serial, state_dir,
+                    ", ".join(sorted({str(s) for s in by_serial(load(state_dir))})))
         return
     if not groups:
         log.warning("no reports kept under %s (vnhost calibrate and vnhost check keep them)", state_dir)
@@ -556,18 +560,24 @@ def history(state_dir, serial, last, as_json):
             click.echo("  latest: {}".format("; ".join(rows[-1]["flags"])))
 
 
+@exits(65, 78, e65="the file holds too few samples to draw or fit",
+       e78="bad configuration (matplotlib missing: pip install 'vnhost[plot]')")
 @cli.command()
 @click.argument("path", metavar="FILE_OR_REPORT", type=click.Path(exists=True, dir_okay=False))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True), required=True,
               help="The PNG to write.")
 def plot(path, output):
-    """Draw AN012's figures 1-4 for a sample file or a kept report: raw and compensated samples in
-    3-D with the fitted sphere, the norm before and after, the coverage map (needs vnhost[plot])."""
+    """Draw AN012's figures 1-4 for a recording or a kept report (needs vnhost[plot]).
+
+    The raw samples in 3-D with the fitted ellipsoid, the compensated samples on their sphere (the
+    same axes, the origin marked), the norm before and after with AN012's 1 % band, the coverage.
+    """
     from .plot import draw
     draw(path, output)
     click.echo("wrote {}".format(output))
 
 
+@exits(65, *PORT_CODES, e65="the solution is not in Gauss or not a plausible hard/soft iron")
 @cli.command()
 @port_options
 @click.argument("path", metavar="SOLUTION", type=click.Path(exists=True, dir_okay=False))
@@ -592,6 +602,7 @@ def apply(port, baud, path, persist, backup_dir):
         click.echo("note: " + note)
 
 
+@exits(*PORT_CODES, e78="not a vnhost backup, or a backup of another serial number")
 @cli.command()
 @port_options
 @click.argument("path", metavar="BACKUP", type=click.Path(exists=True, dir_okay=False))
@@ -604,13 +615,28 @@ def restore(port, baud, path, force):
             click.echo(line)
 
 
+def _sim_default(value):
+    """An option's default as it is typed (``0,0,0``, ``off``, ``none``), not as Python prints it."""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, (tuple, list)):
+        return ",".join("{:g}".format(v) for v in value)
+    if isinstance(value, float):
+        return "{:g}".format(value)
+    return "none" if value is None else str(value)
+
+
 def _sim_options(func):
     from .sim.options import OPTIONS
     for option in reversed(OPTIONS):
         choices = getattr(option.parse, "choices", None)
+        text = option.help
+        if option.name == "speed":  # a pty runs in real time: virtual time works in-process only
+            text = "simulated seconds per wall second, a positive number (max, virtual time, works " \
+                   "in-process only: vnsim://?speed=max)"
         func = click.option("--" + option.name.replace("_", "-"), option.name, default=None,
                             metavar="|".join(choices) if choices else "VALUE",
-                            help="{} (default: {}).".format(option.help, option.default))(func)
+                            help="{} (default: {}).".format(text, _sim_default(option.default)))(func)
     return func
 
 

@@ -510,6 +510,9 @@ def open_port(url, baud=115200, lock=True):
         raise ConfigError("cannot open {}: {}".format(url, exc)) from None
     except serial.SerialException as exc:
         text = str(exc)
+        said = "could not open port {}: ".format(url)
+        if text.lower().startswith(said.lower()):  # pyserial's own prefix: the port is named once
+            text = text[len(said):]
         if "exclusively lock" in text or getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
             raise PortBusyError("port {} is in use by {}".format(url, _holder(url))) from None
         if getattr(exc, "errno", None) in (errno.ENOENT, errno.ENODEV, errno.ENXIO):

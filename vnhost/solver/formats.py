@@ -87,15 +87,20 @@ def load_solution(path):
     try:
         with open(path) as f:
             data = json.load(f)
-    except (OSError, ValueError) as exc:
-        raise ConfigError("cannot read solution {}: {}".format(path, exc)) from None
+    except OSError as exc:
+        raise ConfigError("cannot read solution {}: {}".format(path, exc.strerror or exc)) from None
+    except ValueError as exc:  # json.JSONDecodeError, or not text
+        where = " at line {} column {}".format(exc.lineno, exc.colno) if hasattr(exc, "lineno") else ""
+        raise ConfigError("{} is not a solution file: it is not JSON{} (give a file written by vnhost fit -o, "
+                          "or a calibration report)".format(path, where)) from None
     if isinstance(data, dict) and isinstance(data.get("solution"), dict):
         data = dict(data["solution"], units=data.get("units", "G"))
     try:
         C = np.array(data["C"], float).reshape(3, 3)
         B = np.array(data["B"], float).reshape(3)
     except (KeyError, TypeError, ValueError):
-        raise ConfigError("{} holds no solution (C as 3x3, B as 3 numbers)".format(path)) from None
+        raise ConfigError("{} holds no solution: it needs C (3x3) and B (3 numbers), as vnhost fit -o "
+                          "writes them".format(path)) from None
     if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
         raise ConfigError("{}: the solution is not finite".format(path))
     return C, B, data.get("units", "unknown")

@@ -1,0 +1,107 @@
+"""What the command line's help says, taken from what the command line enforces.
+
+The limits of numeric options (``Number``, enforced at parsing) and the exit codes each command can
+end with are declared once here and shown by ``--help`` from the same values; errors from an option
+set in the environment name the variable. Light on purpose: ``vnhost --help`` imports it.
+"""
+
+import os
+import sys
+
+import click
+
+#: The longest a check or a recording listens, and a calibration collects: an hour (at 40 Hz,
+#: 144 000 samples) is far past what any of them needs and well inside a Pi's memory.
+MAX_SECONDS = 3600.0
+
+EXIT_MEANINGS = {
+    0: "success",
+    2: "usage error",
+    65: "data or result rejected",
+    66: "not enough data to judge (the device did not move enough)",
+    69: "no device, or no answer",
+    74: "I/O error, or the device lost mid-run",
+    75: "port busy (another process holds it)",
+    76: "protocol error",
+    78: "bad configuration",
+    130: "interrupted by SIGINT (Ctrl-C)",
+    143: "interrupted by SIGTERM",
+}
+PORT_CODES = (69, 74, 75, 76, 78)
+
+
+def exits(*codes, **meanings):
+    """Decorator for a click command: its epilog lists ``codes`` (plus 0, 2, 130 and 143) with their
+    meanings; ``meanings`` (``e65="degraded"``) says what a code means for this command."""
+    every = sorted(set(codes) | {0, 2, 130, 143})
+
+    def decorate(command):
+        rows = ["  {:<4} {}".format(code, meanings.get("e%d" % code, EXIT_MEANINGS[code])) for code in every]
+        command.epilog = "\b\nExit codes:\n" + "\n".join(rows)
+        return command
+    return decorate
+
+
+def _show(number):
+    return "{:g}".format(number) if isinstance(number, float) else str(number)
+
+
+class Number(click.ParamType):
+    """A finite number within bounds (click's FloatRange takes inf and nan, and click 7 has no open
+    bounds). ``limits()`` is the same rule in words, for the help."""
+
+    name = "number"
+
+    def __init__(self, low=None, high=None, low_open=False, integer=False):
+        self.low, self.high, self.low_open, self.integer = low, high, low_open, integer
+
+    def limits(self):
+        words = []
+        if self.low is not None:
+            words.append("{} {}".format("more than" if self.low_open else "at least", _show(self.low)))
+        if self.high is not None:
+            words.append("at most {}".format(_show(self.high)))
+        return ", ".join(words)
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            number = value
+        else:
+            try:
+                number = int(value, 10) if self.integer else float(value)
+            except (TypeError, ValueError):
+                self.fail("{!r} is not {}{}".format(value, "an integer" if self.integer else "a number",
+                                                    env_hint(ctx, param)), param, ctx)
+        if number != number or number in (float("inf"), float("-inf")):
+            self.fail("{!r} is not a finite number{}".format(value, env_hint(ctx, param)), param, ctx)
+        low_bad = self.low is not None and (number < self.low or (self.low_open and number == self.low))
+        if low_bad or (self.high is not None and number > self.high):
+            self.fail("{} is out of range: {}{}".format(value, self.limits(), env_hint(ctx, param)), param, ctx)
+        return number
+
+
+def number_option(*decls, **kwargs):
+    """``click.option`` with a ``Number`` type whose limits are appended to the help text."""
+    kind = kwargs["type"]
+    limits = kind.limits()
+    if limits:
+        kwargs["help"] = "{}; {}.".format(kwargs["help"].rstrip("."), limits)
+    return click.option(*decls, **kwargs)
+
+
+def from_env(ctx, param):
+    """The environment variable ``param``'s value came from, or None."""
+    envvar = getattr(param, "envvar", None)
+    if ctx is None or not envvar or envvar not in os.environ:
+        return None
+    get_source = getattr(ctx, "get_parameter_source", None)
+    if get_source is not None:  # click 8
+        source = get_source(param.name)
+        return envvar if source is not None and source.name == "ENVIRONMENT" else None
+    given = [arg for arg in sys.argv[1:] if arg.split("=", 1)[0] in param.opts]
+    return None if given else envvar
+
+
+def env_hint(ctx, param):
+    envvar = from_env(ctx, param)
+    return " (from the environment variable {})".format(envvar) if envvar else ""
