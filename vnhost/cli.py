@@ -560,7 +560,7 @@ def history(state_dir, serial, last, as_json):
             click.echo("  latest: {}".format("; ".join(rows[-1]["flags"])))
 
 
-@exits(65, 78, e65="the file holds too few samples to draw or fit",
+@exits(65, 66, 78, e65="the host fit of a recording is refused", e66="the file keeps too few samples to draw",
        e78="bad configuration (matplotlib missing: pip install 'vnhost[plot]')")
 @cli.command()
 @click.argument("path", metavar="FILE_OR_REPORT", type=click.Path(exists=True, dir_okay=False))
