@@ -14,7 +14,9 @@ set -euo pipefail
 usage() {
     cat <<'EOF'
 usage: install.sh [options]
-  --port PORT        serial device for /etc/default/vnhost (default: /dev/ttyUSB0; kept if the file exists)
+  --port PORT        serial device for /etc/default/vnhost (a /dev/serial/by-id/ name); needed on a
+                     first install: at a terminal the script lists /dev/serial/by-id/ and asks,
+                     without one it refuses (it never guesses); an existing file is kept
   --user NAME        system user the units run as, added to dialout (default: vnhost)
   --prefix DIR       install under DIR instead of / (no user, no systemctl)
   --python PY        interpreter for the virtual environment (default: python3)
@@ -28,7 +30,7 @@ EOF
 }
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-port="/dev/ttyUSB0"; user="vnhost"; prefix="/"; python="python3"; source_dir="$(dirname "$here")"
+port=""; user="vnhost"; prefix="/"; python="python3"; source_dir="$(dirname "$here")"
 cron=0; calibrate_timer=0; dry_run=0; uninstall=0
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -101,6 +103,41 @@ if [ "$uninstall" = 1 ]; then
     remove "$root/opt/vnhost"
     say "kept $env_file and $state_dir (reports, backups): remove them by hand if they are not wanted"
     exit 0
+fi
+
+# 0. the port: given, kept from an earlier install, or chosen by the person; never guessed
+by_id="${VNHOST_INSTALL_BY_ID:-/dev/serial/by-id}"   # where to look (the tests point it elsewhere)
+if [ -z "$port" ] && [ ! -f "$env_file" ]; then
+    found=()
+    if [ -d "$by_id" ]; then
+        for entry in "$by_id"/*; do [ -e "$entry" ] && found+=("$entry"); done
+    fi
+    if [ -t 0 ]; then
+        echo "install.sh: which serial port is the VN-100 on? (written to $env_file as VNHOST_PORT)"
+        n=0
+        for entry in "${found[@]}"; do n=$((n + 1)); echo "  $n) $entry"; done
+        [ "$n" = 0 ] && echo "  (nothing under $by_id: is the sensor plugged in? a GPIO UART is /dev/serial0)"
+        printf 'number or path: '
+        read -r answer || answer=""
+        if [[ "$answer" =~ ^[0-9]+$ ]] && [ "$answer" -ge 1 ] && [ "$answer" -le "$n" ]; then
+            port="${found[$((answer - 1))]}"
+        else
+            port="$answer"
+        fi
+        if [ -z "$port" ]; then echo "install.sh: no port chosen; nothing done" >&2; exit 2; fi
+        say "VNHOST_PORT=$port (for $env_file)"
+    elif [ "$dry_run" = 1 ]; then
+        say "no --port: a real run would ask for it at a terminal, or refuse without one (${#found[@]} under $by_id)"
+        port="PORT"
+    else
+        {
+            echo "install.sh: no --port given, and no terminal to ask at: give --port, for example"
+            for entry in "${found[@]}"; do echo "  --port $entry"; done
+            [ "${#found[@]}" = 0 ] && echo "  --port /dev/serial/by-id/usb-...-port0 (nothing under $by_id now)"
+            echo "nothing done"
+        } >&2
+        exit 2
+    fi
 fi
 
 # 1. the user the units run as, in dialout (owner of the serial ports)

@@ -24,7 +24,7 @@ def _controlling_terminal():
 
 
 class Terminal:
-    def __init__(self, args, home, columns=100, rows=40, env=None):
+    def __init__(self, args, home, columns=100, rows=40, env=None, command=None):
         self.master, slave = os.openpty()
         self.resize(columns, rows, fd=slave)
         environment = dict(os.environ, HOME=str(home), VNHOST_STATE_DIR=str(home / "state"),
@@ -33,7 +33,8 @@ class Terminal:
             environment.pop(name, None)
         environment.update(env or {})
         environment["PYTHONPATH"] = ROOT + os.pathsep + environment.get("PYTHONPATH", "")
-        self.proc = subprocess.Popen([sys.executable, "-m", "vnhost"] + list(args), stdin=slave, stdout=slave,
+        argv = list(command or [sys.executable, "-m", "vnhost"]) + list(args)
+        self.proc = subprocess.Popen(argv, stdin=slave, stdout=slave,
                                      stderr=slave, cwd=ROOT, env=environment, close_fds=True,
                                      start_new_session=True, preexec_fn=_controlling_terminal)
         os.close(slave)
