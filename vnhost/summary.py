@@ -89,8 +89,8 @@ def describe_report(r):
 def residual_text(gauss):
     """A residual hard iron in the one unit ``vnhost history`` uses too (mG)."""
     import math
-    return "{:.1f} mG [{}] mG".format(1000.0 * math.sqrt(sum(x * x for x in gauss)),
-                                      "  ".join("%+.1f" % (1000.0 * x) for x in gauss))
+    parts = ["%+.1f" % (1000.0 * x) if round(1000.0 * x, 1) != 0 else "0.0" for x in gauss]
+    return "{:.1f} mG [{}] mG".format(1000.0 * math.sqrt(sum(x * x for x in gauss)), "  ".join(parts))
 
 
 def describe_check(report):
