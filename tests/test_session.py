@@ -16,7 +16,7 @@ from terminal import ROOT, Terminal
 from test_cli import vnhost
 
 COMMANDS = ["info", "register read", "register write", "stream", "record", "fit", "verify", "calibrate",
-            "check", "history", "plot", "apply", "restore"]
+            "check", "history", "plot", "apply", "restore", "sim"]
 
 
 # ---- help --------------------------------------------------------------------------------------

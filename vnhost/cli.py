@@ -644,6 +644,9 @@ SIM_HELP = "Serve a simulated VN-100 on a new pseudo-terminal; print its path fi
 
 
 def _make_sim():
+    @exits(78, e0="stopped by SIGINT or SIGTERM, or the simulated device unplugged (close_at)",
+           e78="an unknown or bad option (speed max: in-process only)",
+           e130="interrupted before serving", e143="interrupted before serving")
     @click.command("sim", help=SIM_HELP + """
 
     Times in options are simulated seconds from the start. The simulator serves until SIGINT or
