@@ -125,7 +125,7 @@ def test_a_failed_verification_is_never_beside_passed():
     from vnhost.summary import describe_report
     text = describe_report(_report(dry_run=True, verification=dict(_verification(False), predicted=True)))
     first = text.splitlines()[0]
-    assert "passed" not in first.replace("'passed'", "") and "FAILS" in first
+    assert "passed" not in first and "FAILS" in first
     assert "device: unchanged" in text and "FAILED" in text
 
 
@@ -138,6 +138,9 @@ def test_the_summary_says_what_the_device_holds():
     assert "device: restored from the backup /b.json: the output is as it was" in plain
     untouched = describe_report(_report(status="aborted", reason="interrupted"))
     assert "device: unchanged: nothing had been written" in untouched
+    slow = describe_report(_report(status="failed", reason="not_enough_motion", notes=[
+        "collection ended at the time limit (120 s)"]))
+    assert "(turn the device through more orientations, or give a longer --timeout)" in slow
     done = describe_report(_report(applied=True, persisted=True, verification=_verification(True), notes=[
         "on-board and host solutions differ by up to 6.57 deg of heading", STILL_MOVING_NOTE]))
     assert "written to flash, so it survives a reset" in done

@@ -56,15 +56,31 @@ def _note(n, r):
     if n == STILL_MOVING_NOTE:
         return (n + ": the calibration is saved all the same; WNV while moving may disturb the attitude filter "
                 "for a moment, so if the attitude output looks off, power-cycle the sensor (nothing to redo)")
+    for prefix, passed, failed in _CONSEQUENCES:
+        if n.startswith(prefix):
+            said = passed if r["status"] == "passed" else failed
+            return n + (" (" + said + ")" if said else "")
     return n
+
+
+# What a note asks of the person (when the run passed, when it did not); None: the note says it.
+_CONSEQUENCES = (
+    ("collection ended early by the operator", "nothing to do", "nothing to do: the failure says why"),
+    ("collection ended at the time limit", "nothing to do",
+     "turn the device through more orientations, or give a longer --timeout"),
+    ("dry run: the output carried the on-board solution", "nothing to do: how the dry run saw the raw field",
+     None),
+    ("not written to flash, as asked", "to keep it, run calibrate again and press Enter at the last prompt",
+     None),
+)
 
 
 def _headline(r):
     v = r.get("verification")
     if r["status"] == "passed" and v is not None and not v.get("passed", True):
         # the report's status is another module's business; the text does not call this a pass
-        return "status: dry run finished, but the verification it predicts FAILS (report status {!r})".format(
-            r["status"]) if r["dry_run"] else "status: verification FAILED (report status {!r})".format(r["status"])
+        return "status: dry run finished, but the verification it predicts FAILS" if r["dry_run"] else \
+            "status: verification FAILED"
     return "status: {}{}".format(r["status"], " ({})".format(r["reason"]) if r["reason"] else "")
 
 
