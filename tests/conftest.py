@@ -55,3 +55,17 @@ def backend(request):
         device.close()
     stack.close()
 
+
+
+def _isolate_state():
+    """No test touches the user's home: the default state directory (reports, backups, journal) and
+    the port PID files point into a temporary folder for the whole session, subprocesses included."""
+    import os
+    import tempfile
+    base = tempfile.mkdtemp(prefix="vnhost-tests-")
+    os.environ["XDG_DATA_HOME"] = os.path.join(base, "data")
+    os.environ.setdefault("XDG_RUNTIME_DIR", os.path.join(base, "run"))
+    os.makedirs(os.environ["XDG_RUNTIME_DIR"], exist_ok=True)
+
+
+_isolate_state()

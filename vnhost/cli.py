@@ -138,9 +138,24 @@ def _keep(state_dir, kind, report, samples):
     return path
 
 
-def _open(port, baud):
+def _open(port, baud, state_dir=None):
+    """Open and identify the device, then complete what a killed vnhost left unfinished on it
+    (``procedure.journal``), saying so on stderr, before the command does anything else."""
     from .device import Device
-    return Device.open(port, baud=baud)
+    from .procedure.journal import recover
+    device = Device.open(port, baud=baud)
+    try:
+        for line in recover(device, state_dir):
+            log.warning("%s", line)
+    except BaseException:
+        device.close()
+        raise
+    return device
+
+
+def _journal(state_dir=None):
+    from .procedure.journal import Journal
+    return Journal(state_dir)
 
 
 class _Group(click.Group):
@@ -239,8 +254,22 @@ def register_write(port, baud, no_verify, as_json, reg, values):
     except ParseError as exc:
         raise click.BadParameter(str(exc), param_hint="VALUES") from None
     with _open(port, baud) as device:
-        result = device.write_register(value, verify=not no_verify)
+        entry = _journal().begin("register write", device.info, port, {cls: device.read_register(cls)},
+                                 device.generation, intent=["register {}".format(cls.id)])
+        try:
+            result = device.write_register(value, verify=not no_verify)
+        except BaseException:
+            from .procedure.backup import restore_registers
+            restore_registers(device, _entry_registers(entry), device.generation)
+            entry.clear()
+            raise
+        entry.clear()
     _print_register(result, as_json)
+
+
+def _entry_registers(entry):
+    from .procedure.backup import decode_registers
+    return decode_registers(entry.data["registers"])
 
 
 def _print_register(value, as_json):
@@ -304,18 +333,19 @@ def _print_async(message, start, as_json):
 @click.option("--seconds", type=Number(1.0), required=True, help="How long to record.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, writable=True), required=True,
               help="Sample file to write (vnhost's CSV with # header lines).")
-def record(port, baud, seconds, output):
+@state_dir_option
+def record(port, baud, seconds, output, state_dir):
     """Record raw samples (no user compensation) while the device is turned; registers restored after."""
     from .record import record as take
     from .solver.data import write_samples
     from .ui import Progress, coverage_text
     progress = Progress()
-    with _open(port, baud) as device:
+    with _open(port, baud, state_dir) as device:
         def show(elapsed, mags):
             progress.show(elapsed, "recording {:.0f}/{:.0f} s, {} samples, {}".format(
                 elapsed, seconds, len(mags), coverage_text(mags)))
         try:
-            samples, header = take(device, seconds, show)
+            samples, header = take(device, seconds, show, _journal(state_dir), port)
         finally:
             progress.done()
     write_samples(output, samples, header)
@@ -463,11 +493,12 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
     state_dir = _state_dir(state_dir)
     backup_dir = backup_dir or os.path.join(state_dir, "backups")
-    with _open(port, baud) as device:
-        runner = Runner(device, options, backup_dir, ui, port=port)
+    with _open(port, baud, state_dir) as device:
+        runner = Runner(device, options, backup_dir, ui, port=port, journal=_journal(state_dir))
         report = runner.run()
     ui.progress.done()
-    _keep(state_dir, "calibrate", report, runner.machine.collected)
+    if not dry_run:   # a dry run writes nothing, the history included
+        _keep(state_dir, "calibrate", report, runner.machine.collected)
     text = _json(report)
     if report_path:
         with open(report_path, "w") as f:
@@ -600,10 +631,12 @@ def plot(path, output):
 @port_options
 @click.argument("path", metavar="SOLUTION", type=click.Path(exists=True, dir_okay=False))
 @click.option("--persist", is_flag=True, help="Also write the settings to flash (WNV).")
-@click.option("--backup-dir", type=click.Path(file_okay=False), default=None, help="Where the backup goes.")
-def apply(port, baud, path, persist, backup_dir):
+@click.option("--backup-dir", type=click.Path(file_okay=False), default=None,
+              help="Where the backup goes (default: STATE_DIR/backups).")
+@state_dir_option
+def apply(port, baud, path, persist, backup_dir, state_dir):
     """Write a solution (a fit -o file or a calibration report) to register 23; HSIOutput register 23 only."""
-    from .procedure.runner import apply_solution
+    from .procedure.runner import apply_solution, default_backup_dir
     from .solver.formats import load_solution
     C, B, units = load_solution(path)
     if units not in ("G", "Gauss"):
@@ -613,8 +646,9 @@ def apply(port, baud, path, persist, backup_dir):
     problem = implausible(C, B)
     if problem:
         raise RejectedError("{}: the solution is not a plausible hard/soft iron: {}".format(path, problem))
-    with _open(port, baud) as device:
-        backup, notes = apply_solution(device, C, B, backup_dir, persist, port)
+    with _open(port, baud, state_dir) as device:
+        backup, notes = apply_solution(device, C, B, backup_dir or default_backup_dir(state_dir), persist, port,
+                                       journal=_journal(state_dir))
     click.echo("applied {} to register 23{}; backup: {}".format(path, " and wrote flash" if persist else "", backup))
     for note in notes:
         click.echo("note: " + note)
@@ -624,12 +658,42 @@ def apply(port, baud, path, persist, backup_dir):
 @port_options
 @click.argument("path", metavar="BACKUP", type=click.Path(exists=True, dir_okay=False))
 @click.option("--force", is_flag=True, help="Restore even if the backup is of another serial number.")
-def restore(port, baud, path, force):
+@state_dir_option
+def restore(port, baud, path, force, state_dir):
     """Write the registers of a backup file back (idempotent; verified by read-back)."""
     from .procedure.runner import restore_backup
-    with _open(port, baud) as device:
-        for line in restore_backup(device, path, force):
+    with _open(port, baud, state_dir) as device:
+        for line in restore_backup(device, path, force, journal=_journal(state_dir), port=port):
             click.echo(line)
+
+
+@cli.command()
+@click.option("--port", "-p", envvar="VNHOST_PORT", metavar="PORT", default=None,
+              help="Only this device (env VNHOST_PORT); default: the port each unfinished journal names.")
+@click.option("--baud", type=int, envvar="VNHOST_BAUD", callback=_check_baud,
+              help="Baud rate to try first (env VNHOST_BAUD); others are tried after it.")
+@state_dir_option
+def recover(port, baud, state_dir):
+    """Complete what a killed vnhost left unfinished (its journal): put the device back as it was.
+
+    Every command that opens a device does this first; the systemd units run it on its own before
+    their work. Exit 0 also when there was nothing to do."""
+    from .procedure.journal import Journal, finish
+    ports = [port] if port else []
+    if not port:
+        for entry in Journal(state_dir).unfinished():
+            if entry.data.get("port") and entry.data["port"] not in ports:
+                ports.append(entry.data["port"])
+    from .device import Device
+    done = 0
+    for p in ports:
+        with Device.open(p, baud=baud) as device:
+            for entry in Journal(state_dir).unfinished(device.info.serial_number):
+                for line in finish(device, entry):
+                    click.echo(line)
+                done += 1
+    if not done:
+        click.echo("nothing to recover: no unfinished journal{}".format(" for " + port if port else ""))
 
 
 def _sim_options(func):

@@ -2,17 +2,21 @@
 
 For the recording, register 23 is set to identity and HSIOutput to "register 23 only", so that the
 samples are the field as the sensor reports it with no user compensation and no on-board solution;
-the asynchronous output is set to a type that carries the magnetometer and the accelerometer if it
-does not already. Everything touched is backed up first and written back afterwards, on failure
-and on Ctrl-C or SIGTERM too, each verified by read-back.
+the on-board estimator is stopped (HSIMode off) meanwhile, since it would otherwise go on learning
+from a field that register 23 no longer compensates and register 47 would no longer fit the
+register 23 put back. The asynchronous output is set to a type that carries the magnetometer and
+the accelerometer if it does not already. Everything touched (and register 47) is backed up first,
+the intent journaled (``procedure.journal``), and written back afterwards with the procedure's own
+rules (register 47 folded into 23 should it have changed all the same), on failure and on Ctrl-C or
+SIGTERM too, each verified by read-back.
 """
 
 import logging
 
 import numpy as np
 
-from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, HsiOutput, MagCalControl,
-                        MagCompensation)
+from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput,
+                        MagCalControl, MagCompensation)
 
 log = logging.getLogger(__name__)
 
@@ -26,24 +30,31 @@ RECORD_RATE = 40
 class RawOutput:
     """Context manager: the device outputs the raw field while inside; restored on the way out."""
 
-    def __init__(self, device):
+    def __init__(self, device, journal=None, port=None):
         self.device = device
-        self.saved = []
+        self.journal = journal
+        self.port = port
+        self.saved = {}
+        self.entry = None
 
     def __enter__(self):
         d = self.device
-        generation = d.generation or d.identify().generation
-        reg23 = d.read_register(MagCompensation)
-        reg44 = d.read_register(MagCalControl)
-        ador = d.read_register(AsyncDataOutputType)
-        rate = d.read_register(AsyncDataOutputFrequency)
-        self.saved = [reg23, reg44, ador, rate]
+        info = d.info or d.identify()
+        generation = d.generation
+        self.saved = {cls: d.read_register(cls) for cls in (MagCompensation, MagCalControl, AsyncDataOutputType,
+                                                            AsyncDataOutputFrequency, CalculatedMagCal)}
+        reg23, reg44 = self.saved[MagCompensation], self.saved[MagCalControl]
+        ador, rate = self.saved[AsyncDataOutputType], self.saved[AsyncDataOutputFrequency]
+        if self.journal is not None:
+            self.entry = self.journal.begin("record", info, self.port, self.saved, generation,
+                                            intent=["HSIMode off", "register 23 identity", "HSIOutput register 23 only",
+                                                    "asynchronous output with the magnetometer"])
         try:
+            wanted = reg44.replace(generation, mode=HsiMode.OFF, output=HsiOutput.REGISTER_23)
+            if wanted != reg44:   # first: the estimator must never see register 23 at identity
+                d.write_register(wanted)
             if reg23 != MagCompensation():
                 d.write_register(MagCompensation())
-            wanted = reg44.replace(generation, output=HsiOutput.REGISTER_23)
-            if wanted != reg44:
-                d.write_register(wanted)
             if ador.ador not in WITH_MAG_AND_ACCEL:
                 d.write_register(AsyncDataOutputType(RECORD_TYPE, ador.port))
             if rate.rate == 0:
@@ -55,16 +66,14 @@ class RawOutput:
 
     def restore(self):
         """Write back whatever differs from the backup; every register is tried even if one fails."""
-        first_error = None
-        for value in self.saved:
-            try:
-                if self.device.read_register(type(value)) != value:
-                    self.device.write_register(value)
-                    log.info("restored register %d", type(value).id)
-            except Exception as exc:  # keep restoring the others
-                first_error = first_error or exc
-        if first_error is not None:
-            raise first_error
+        from .procedure.backup import restore_registers
+        done, note = restore_registers(self.device, self.saved, self.device.generation)
+        for reg in done:
+            log.info("restored register %d", reg)
+        if note:
+            log.warning("%s", note)
+        if self.entry is not None:
+            self.entry.clear()
 
     def __exit__(self, *exc):
         self.restore()
@@ -102,12 +111,12 @@ def collect(device, seconds, progress=None):
             accel if np.all(np.isfinite(accel)) else None, gyro if np.all(np.isfinite(gyro)) else None)
 
 
-def record(device, seconds, progress=None):
+def record(device, seconds, progress=None, journal=None, port=None):
     """Samples of the raw field for ``seconds``, and the header lines that say how they were taken."""
     from .solver.data import Samples
-    with RawOutput(device) as raw:
+    with RawOutput(device, journal, port) as raw:
         t, mag, accel, gyro = collect(device, seconds, progress)
-        reg23, reg44 = raw.saved[0], raw.saved[1]
+        reg23, reg44 = raw.saved[MagCompensation], raw.saved[MagCalControl]
     info = device.info
     header = {
         "model": info.model, "firmware": info.firmware, "serial_number": info.serial_number,

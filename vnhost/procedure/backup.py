@@ -30,13 +30,46 @@ def backup_data(info, registers, port=None):
         "vnhost_backup": FORMAT, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "port": port,
         "model": info.model, "firmware": info.firmware, "serial_number": info.serial_number,
         "generation": info.generation,
-        "registers": {str(cls.id): value.flat() for cls, value in registers.items()},
+        "registers": encode_registers(registers),
         "restore": "vnhost restore THIS_FILE --port PORT",
     }
 
 
+def atomic_write(path, data):
+    """Write ``data`` (JSON) to ``path`` through a temporary file, fsync and rename, then fsync the
+    folder: after a power cut the file is the old one or the new one, never half of either."""
+    directory = os.path.dirname(path) or "."
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fsync_dir(directory)
+
+
+def fsync_dir(directory):
+    try:
+        dirfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dirfd)
+        finally:
+            os.close(dirfd)
+    except OSError:
+        pass
+
+
 def write_backup(directory, data):
-    """Write ``data`` atomically to a new file in ``directory``; returns its path."""
+    """Write ``data`` atomically to a new file in ``directory``; returns its path. A folder that
+    cannot be written is a ConfigError naming it (exit 78), never a traceback."""
+    try:
+        return _write_backup(directory, data)
+    except OSError as exc:
+        raise ConfigError("cannot write the backup in {}: {}".format(directory, exc.strerror or exc)) from None
+
+
+def _write_backup(directory, data):
     os.makedirs(directory, exist_ok=True)
     stamp = time.strftime("%Y%m%dT%H%M%S")
     base = "vnhost-backup-{}-{}".format(data.get("serial_number") or "unknown", stamp)
@@ -47,23 +80,22 @@ def write_backup(directory, data):
         except FileExistsError:
             continue
         os.close(fd)
-        tmp = path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        try:
-            dirfd = os.open(directory, os.O_RDONLY)
-            try:
-                os.fsync(dirfd)
-            finally:
-                os.close(dirfd)
-        except OSError:
-            pass
+        atomic_write(path, data)
         return path
     raise ConfigError("cannot find a free backup file name in {}".format(directory))
+
+
+def decode_registers(flat_by_id):
+    """{"23": [wire numbers], ...} (a backup's or a journal's) as {class: typed value}."""
+    registers = {}
+    for key, flat in flat_by_id.items():
+        cls = register_class(key)
+        registers[cls] = cls.decode([repr(v) if isinstance(v, float) else str(v) for v in flat])
+    return registers
+
+
+def encode_registers(registers):
+    return {str(cls.id): value.flat() for cls, value in registers.items()}
 
 
 def read_backup(path):
@@ -71,10 +103,7 @@ def read_backup(path):
     try:
         with open(path) as f:
             data = json.load(f)
-        registers = {}
-        for key, flat in data["registers"].items():
-            cls = register_class(key)
-            registers[cls] = cls.decode([repr(v) if isinstance(v, float) else str(v) for v in flat])
+        registers = decode_registers(data["registers"])
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError("{} is not a vnhost backup: {}".format(path, exc)) from None
     return registers, data
@@ -97,7 +126,10 @@ def restore_plan(saved, generation, current47=None):
     """The register values to write, in order, and a note when register 47 is folded into 23.
 
     ``saved`` maps classes to backed-up values; ``current47`` is register 47 now (None: unknown,
-    which is taken as changed)."""
+    which is taken as changed). A backup of single registers (``register write``) is written back
+    as it is."""
+    if MagCompensation not in saved or MagCalControl not in saved:
+        return [v for cls, v in saved.items() if cls.writable], None
     reg23 = saved[MagCompensation]
     reg44 = saved[MagCalControl]
     note = None
@@ -109,6 +141,24 @@ def restore_plan(saved, generation, current47=None):
             note = ("register 47 cannot be written back: the backed-up on-board solution was folded into "
                     "register 23 and HSIOutput set to register 23 only, which gives the same output")
     plan = [reg23, reg44]
-    plan += [saved[cls] for cls in (AsyncDataOutputType, AsyncDataOutputFrequency, CommunicationProtocolControl)
-             if cls in saved]
+    plan += [v for cls, v in saved.items() if cls.writable and cls not in (MagCompensation, MagCalControl)]
     return plan, note
+
+
+def restore_registers(device, saved, generation):
+    """Put a device back as ``saved`` says (or its folded equivalent), writing only what differs,
+    each verified by read-back. Every register is tried even if one fails. Returns (what was done,
+    the fold note or None); raises the first error after trying them all."""
+    current47 = device.read_register(CalculatedMagCal) if CalculatedMagCal in saved else None
+    plan, note = restore_plan(saved, generation, current47)
+    done, first_error = [], None
+    for value in plan:
+        try:
+            if not same(device.read_register(type(value)), value):
+                device.write_register(value)
+                done.append(type(value).id)
+        except Exception as exc:  # keep restoring the others
+            first_error = first_error or exc
+    if first_error is not None:
+        raise first_error
+    return done, note

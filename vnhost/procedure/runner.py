@@ -20,9 +20,10 @@ from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, 
 log = logging.getLogger(__name__)
 
 
-def default_backup_dir():
-    from ..history import default_state_dir
-    return os.path.join(default_state_dir(), "backups")
+def default_backup_dir(state=None):
+    """STATE_DIR/backups, the state directory honouring VNHOST_STATE_DIR."""
+    from .journal import state_dir
+    return os.path.join(state_dir(state), "backups")
 
 
 class Quiet:
@@ -39,11 +40,14 @@ class Quiet:
 
 
 class Runner:
-    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None):
+    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None, journal=None):
         self.device = device
         self.machine = Calibration(options or Options(), port=port)
         self.backup_dir = backup_dir or default_backup_dir()
         self.ui = ui or Quiet()
+        self.port = port
+        self.journal = journal        # a journal.Journal: the intent is recorded before the first write
+        self.entry = None
         self.signal = None
         self._seen_events = 0
 
@@ -86,6 +90,7 @@ class Runner:
             kwargs = self._do(action)
             action = m.step(self._now(), **kwargs)
         self._events()
+        self._journal_done(action.report)
         return action.report
 
     def _events(self):
@@ -95,9 +100,37 @@ class Runner:
             self._seen_events += 1
             self.ui.event(self.machine, phase, what)
 
+    # ---- the journal ---------------------------------------------------------------------------
+
+    def _journal_before(self, action):
+        m = self.machine
+        if self.journal is None:
+            return
+        if self.entry is None and isinstance(action, (Write, Persist)) and m.phase != "rollback":
+            self.entry = self.journal.begin(
+                "calibrate", m.info, self.port, m.saved, m.generation, m.backup_path,
+                intent=["asynchronous output with the magnetometer if it has none", "HSIOutput register 23 only",
+                        "HSIMode reset then run (register 47 cleared)", "the solution to register 23, HSIMode off",
+                        "WNV after verification"])
+        if isinstance(action, Persist) and self.entry is not None:
+            from .backup import encode_registers
+            value, control = m._applied_values
+            self.entry.update(phase="persist", applied=encode_registers({type(value): value,
+                                                                         type(control): control}))
+
+    def _journal_done(self, report):
+        if self.entry is None:
+            return
+        if report["status"] == "passed" or report["restored"] or not self.machine.written:
+            self.entry.clear()
+        else:
+            log.warning("the device could not be put back; the next vnhost command on it (or `vnhost recover`) "
+                        "completes the rollback from %s", self.entry.path)
+
     def _do(self, action):
         d = self.device
         try:
+            self._journal_before(action)
             if isinstance(action, Read):
                 return {"reply": d.read_register(action.cls)}
             if isinstance(action, Write):
@@ -106,6 +139,8 @@ class Runner:
                 return {"reply": value}
             if isinstance(action, Persist):
                 d.write_settings()
+                if self.entry is not None:
+                    self.entry.update(persisted=True)
                 return {"reply": True}
             if isinstance(action, SaveBackup):
                 try:
@@ -139,54 +174,63 @@ def calibrate(device, options=None, backup_dir=None, ui=None, port=None):
     return Runner(device, options, backup_dir, ui, port).run()
 
 
-def restore_backup(device, path, force=False):
+def restore_backup(device, path, force=False, journal=None, port=None):
     """Write a backup file's registers back (or their folded equivalent). Idempotent: registers that
     already hold the backed-up value are left alone. Returns a list of what was done."""
-    from ..registers import CalculatedMagCal
-    from .backup import read_backup, restore_plan, same
+    from .backup import read_backup, restore_registers
     saved, data = read_backup(path)
     info = device.info or device.identify()
     if data.get("serial_number") not in (None, info.serial_number) and not force:
         raise ConfigError("{} is a backup of serial number {}, this device is {} (--force to restore anyway)"
                           .format(path, data.get("serial_number"), info.serial_number))
-    plan, note = restore_plan(saved, device.generation, device.read_register(CalculatedMagCal))
-    done = []
-    for value in plan:
-        if not same(device.read_register(type(value)), value):
-            device.write_register(value)
-            done.append("register {} restored".format(type(value).id))
+    entry = None
+    if journal is not None:   # killed half way, the next vnhost finishes this restore
+        entry = journal.begin("restore", info, port, saved, device.generation, path,
+                              intent=["write back the registers of " + path])
+    done, note = restore_registers(device, saved, device.generation)
+    if entry is not None:
+        entry.clear()
     if not done:
         return ["the device already matches the backup" + (" (its register 47 folded into 23)" if note else "")]
-    return ([note] if note else []) + done
+    return ([note] if note else []) + ["register {} restored".format(r) for r in done]
 
 
-def apply_solution(device, C, B, backup_dir=None, persist=False, port=None):
+def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, journal=None):
     """Write a solution (raw frame, Gauss) to register 23 and set HSIOutput to register 23 only.
 
-    The registers are backed up first; on any failure they are written back. Returns
-    (backup path, notes)."""
+    The registers are backed up first (the procedure's backup) and the intent journaled; on any
+    failure they are written back with the procedure's rules. Returns (backup path, notes)."""
     import numpy as np
     from ..registers import HsiOutput, MagCalControl, MagCompensation
-    from .backup import BACKED_UP, backup_data, restore_plan
+    from .backup import BACKED_UP, backup_data, encode_registers, restore_registers
     info = device.info or device.identify()
     saved = {cls: device.read_register(cls) for cls in BACKED_UP}
     path = write_backup(backup_dir or default_backup_dir(), backup_data(info, saved, port))
     C = np.asarray(C, float)
     value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
     control = saved[MagCalControl].replace(device.generation, output=HsiOutput.REGISTER_23)
+    entry = None
+    if journal is not None:
+        entry = journal.begin("apply", info, port, saved, device.generation, path,
+                              intent=["the solution to register 23", "HSIOutput register 23 only"] +
+                              (["WNV"] if persist else []))
     try:
         device.write_register(value)
         device.write_register(control)
         if persist:
+            if entry is not None:
+                entry.update(phase="persist", applied=encode_registers({MagCompensation: value, MagCalControl: control}))
             device.write_settings()
     except BaseException:
-        plan, _ = restore_plan(saved, device.generation)
-        for old in plan:
-            try:
-                device.write_register(old)
-            except VnhostError:
-                log.error("could not restore register %d: run `vnhost restore %s`", type(old).id, path)
+        try:
+            restore_registers(device, saved, device.generation)
+            if entry is not None:
+                entry.clear()
+        except VnhostError as exc:
+            log.error("could not restore the registers (%s): run `vnhost restore %s` or `vnhost recover`", exc, path)
         raise
+    if entry is not None:
+        entry.clear()
     notes = []
     if saved[MagCalControl].output(device.generation) is HsiOutput.ONBOARD:
         notes.append("HSIOutput was 'use on-board'; it is now register 23 only, so register 47 no longer applies")
