@@ -54,11 +54,12 @@ def test_no_device_is_69(tmp_path):
 
 
 def test_dry_run_writes_nothing_and_reports_a_prediction(tmp_path):
-    result = vnhost("calibrate", "--port", "vnsim://?speed=max&motion_start=0", "--dry-run", "--yes", "--json",
-                    "--timeout", "30", "--backup-dir", str(tmp_path))
+    result = vnhost("calibrate", "--port", "vnsim://?speed=max&motion_start=0&profile=fw3", "--dry-run", "--yes",
+                    "--json", "--timeout", "30", "--backup-dir", str(tmp_path), "--state-dir", str(tmp_path))
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert report["dry_run"] and not report["applied"] and report["backup"] is None
+    assert report["status"] == "passed" and report["verification"]["passed"]
     assert report["predicted_heading_error_deg"] < 1.0 and os.listdir(str(tmp_path)) == []
 
 

@@ -154,11 +154,15 @@ class Calibration:
         self.events.append((phase, "phase " + phase))
 
     def _passed(self):
-        return self.failure is None and (self.applied or self.options.dry_run) and self._abort_requested is None
+        dry_run_verified = self.options.dry_run and bool(self.verification and self.verification.get("passed"))
+        return self.failure is None and (self.applied or dry_run_verified) and self._abort_requested is None
 
     # ---- public API --------------------------------------------------------------------------
 
     def start(self, now):
+        if self.options.dry_run and self.options.source == "onboard":
+            raise ConfigError("--dry-run takes the host fit: a dry run resets nothing on board, so there is no "
+                              "on-board solution of its own to take (--source auto or host)")
         self._enter("identify", now)
         return self._run([Read(ModelNumber), Read(FirmwareVersion), Read(SerialNumber)], self._identified, now)
 
@@ -472,11 +476,26 @@ class Calibration:
             self.notes.append("on-board and host solutions differ by up to {:.2f} deg of heading".format(
                 heading_difference(self.onboard_raw, self.host_raw)))
         if self.options.dry_run:
-            self.verification = self._metrics(raw_data, *self.solution)
-            self.verification["predicted"] = True
-            self._enter("done", now)
-            return Done(self.report())
+            return self._dry_run_done(now, raw_data)
         return self._apply(now)
+
+    def _dry_run_done(self, now, raw_data):
+        """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
+        self.verification = self._metrics(raw_data, *self.solution)
+        self.verification["predicted"] = True
+        v = self.verification
+        if not v["passed"]:
+            why = ""
+            if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
+                why = ("; the output carried the on-board solution as it kept changing (HSIOutput use on-board), "
+                       "so the raw field could not be recovered well enough: calibrate without --dry-run")
+            raise Failure("verification_failed", "dry run: the solution fails verification on the data collected: "
+                          "norm half-range {:.2f} % (limit {} %), dip spread {} (limit {} deg), {:.0f} % of the "
+                          "sphere{}".format(v["norm_half_range_pct"], self.options.max_norm_variation,
+                                            "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"],
+                                            self.options.max_dip_spread, v["grid_filled_pct"], why))
+        self._enter("done", now)
+        return Done(self.report())
 
     def _raw_samples(self, data, quiet=False):
         """Samples of the field after register 23 taken back to the raw field."""
