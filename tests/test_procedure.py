@@ -257,6 +257,7 @@ def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
     # plugged in again: the backup puts the output back
     engine.closed = False
     engine.options["close_at"] = None
+    device.reopen()
     restore_backup(device, report["backup"])
     assert same_output(before, output_map(engine))
 

@@ -84,6 +84,7 @@ class Device:
         self._splitter = LineSplitter()
         self._packets = deque()
         self._stale = {}
+        self.url = None               # what it was opened as, for reopen()
         port.timeout = POLL
 
     # ---- opening and closing -------------------------------------------------------------------
@@ -93,6 +94,7 @@ class Device:
         """Open ``url`` and, with ``connect``, find the baud rate and identify the device."""
         port = open_port(url, baud or 115200, lock)
         device = cls(port, **kwargs)
+        device.url = url
         try:
             if connect:
                 device.connect(baud)
@@ -106,6 +108,29 @@ class Device:
             release_port(self.port)
         except (OSError, serial.SerialException):
             pass
+
+    def reopen(self, path=None):
+        """Close the port and open the same path again (a re-plugged cable: a USB adapter that
+        re-enumerated comes back under its /dev/serial/by-id name), find the baud rate and identify
+        the device. Raises NoDeviceError while it is not back."""
+        path = path or self.url
+        try:
+            release_port(self.port)
+        except (OSError, serial.SerialException):
+            pass
+        try:
+            self.port.open()
+        except (OSError, serial.SerialException, PortError) as exc:
+            raise NoDeviceError("the port did not come back: {}".format(exc)) from None
+        if path and "://" not in path and getattr(self.port, "exclusive", False):
+            _claim(self.port, path)
+        self.port.timeout = POLL
+        self._splitter.reset()
+        self._packets.clear()
+        self._stale.clear()
+        self.async_messages.clear()
+        self.checksum = CHECKSUM_8
+        return self.connect(getattr(self.port, "baudrate", None))
 
     def __enter__(self):
         return self

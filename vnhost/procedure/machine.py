@@ -60,6 +60,7 @@ DEFAULT_MAX_DIP_SPREAD_DEG = 0.5
 DEFAULT_TIMEOUT_S = 120.0
 STILL_RATE = 0.2              # rad/s: held still enough for WNV
 STILL_WAIT_SECONDS = 5.0
+MAX_RESETS = 3                # spontaneous resets ridden out in one run before it fails
 
 PHASES = ("identify", "backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply",
           "verify", "persist", "rollback", "done")
@@ -177,6 +178,42 @@ class Calibration:
             self.failure = Failure(reason, message, kind or Interrupted)
         return self._fail_now(now)
 
+    def device_reset(self, now):
+        """The runner saw the device reset on its own (it fell silent, then its registers read back
+        their flash values). Before anything was written: start again. Before the solution is
+        applied: write back what the reset undid (register 23 as found, the asynchronous output,
+        HSIOutput, the estimator's reset) and collect afresh. After it: fail and roll back, since
+        what was verified is no longer what the device holds. Returns the next action."""
+        self.resets = getattr(self, "resets", 0) + 1
+        self._queue, self._in_run, self._after = [], False, None
+        if self.phase in ("rollback", "done"):
+            return None
+        solution_sent = self.phase == "apply" and bool(getattr(self, "_replies", None))
+        if self.resets > MAX_RESETS or solution_sent or self.phase in ("verify", "persist"):
+            return self._fail(now, Failure("device_reset", "the device reset itself during {} (after the solution "
+                                                           "was applied nothing it verified can be trusted): rolled "
+                                                           "back, nothing written to flash".format(self.phase)
+                                           if self.resets <= MAX_RESETS else
+                                           "the device reset itself {} times during the run".format(self.resets),
+                                           ProtocolError))
+        self.notes.append("the device reset itself during {} (t = {:.1f} s); what the reset undid was written "
+                          "again{}".format(self.phase, now, " and collection started afresh"
+                                           if self.phase in ("reset", "collect", "stop", "solve", "apply") else ""))
+        if self.phase in ("identify", "backup") or not self.written:
+            return self.start(now)
+        if self.phase == "check":
+            return self._check(now)
+        self._forget_collection()
+        self._enter("prepare", now)
+        self.events.append(("prepare", "device reset"))
+        actions = [Write(self.saved[MagCompensation], True)] + self._stream_writes()
+        return self._run(actions, lambda now, _r: self._prepare(now), now)
+
+    def _forget_collection(self):
+        self.samples, self.reg47_history = [], []
+        self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
+        self.predicted, self.host, self._host_first, self._last_fit = math.inf, None, False, -math.inf
+
     def step(self, now, reply=None, samples=None, answer=None):
         if self.phase == "done":
             return Done(self.report())
@@ -241,8 +278,8 @@ class Calibration:
         self.backup_path = reply
         return self._check(now)
 
-    def _check(self, now):
-        self._enter("check", now)
+    def _stream_writes(self):
+        """The writes that give the asynchronous output a magnetometer and an accelerometer, if needed."""
         ador = self.saved[AsyncDataOutputType].ador
         rate = self.saved[AsyncDataOutputFrequency].rate
         actions = []
@@ -250,6 +287,12 @@ class Calibration:
             actions.append(Write(AsyncDataOutputType(14, self.saved[AsyncDataOutputType].port), True))
         if rate == 0:
             actions.append(Write(AsyncDataOutputFrequency(40, self.saved[AsyncDataOutputFrequency].port), True))
+        return actions
+
+    def _check(self, now):
+        self._enter("check", now)
+        ador = self.saved[AsyncDataOutputType].ador
+        actions = self._stream_writes()
         if actions and self.options.dry_run:
             raise Failure("no_stream", "the asynchronous output carries no magnetometer and accelerometer "
                                        "(register 6 = {}); a dry run changes nothing".format(ador))

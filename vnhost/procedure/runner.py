@@ -13,11 +13,19 @@ import logging
 import os
 import signal
 
-from ..errors import ConfigError, VnhostError
-from .backup import write_backup
+from ..errors import ConfigError, NoResponseError, PortError, VnhostError
+from .backup import same, write_backup
 from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
 
 log = logging.getLogger(__name__)
+
+#: Seconds (of the device's clock) a device that fell silent has to answer again: a reset takes 1.25-2.5 s.
+REBOOT_GRACE = 6.0
+#: Default seconds to keep trying to reopen a port that vanished (a re-plugged USB adapter).
+REPLUG_GRACE = 30.0
+#: Attempts at one operation across resets and re-plugs before its error is the machine's to judge.
+ATTEMPTS = 3
+_RESET = object()   # _do's answer when the device reset itself: the machine re-plans
 
 
 def default_backup_dir(state=None):
@@ -40,8 +48,11 @@ class Quiet:
 
 
 class Runner:
-    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None, journal=None):
+    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None, journal=None,
+                 replug_grace=REPLUG_GRACE):
         self.device = device
+        self.replug_grace = replug_grace
+        self._written = {}            # register class -> the value last written and read back
         self.machine = Calibration(options or Options(), port=port)
         self.backup_dir = backup_dir or default_backup_dir()
         self.ui = ui or Quiet()
@@ -88,6 +99,13 @@ class Runner:
                     action = replacement
                     continue
             kwargs = self._do(action)
+            if kwargs is _RESET:
+                replacement = m.device_reset(self._now())
+                if replacement is not None:
+                    self._written = {}
+                    action = replacement
+                    continue
+                kwargs = {"reply": NoResponseError("the device reset itself")}
             action = m.step(self._now(), **kwargs)
         self._events()
         self._journal_done(action.report)
@@ -127,7 +145,7 @@ class Runner:
             log.warning("the device could not be put back; the next vnhost command on it (or `vnhost recover`) "
                         "completes the rollback from %s", self.entry.path)
 
-    def _do(self, action):
+    def _do(self, action, attempt=1):
         d = self.device
         try:
             self._journal_before(action)
@@ -136,6 +154,7 @@ class Runner:
             if isinstance(action, Write):
                 value = d.write_register(action.value, verify=action.verify)
                 d.async_messages.clear()  # what came before the write is of the old output
+                self._written[type(value)] = value
                 return {"reply": value}
             if isinstance(action, Persist):
                 d.write_settings()
@@ -151,18 +170,102 @@ class Runner:
                 return self._listen(action.seconds)
             if isinstance(action, Prompt):
                 return {"answer": self.ui.prompt(action.key, action.text)}
+        except (NoResponseError, PortError) as exc:
+            seen = self._ride_out(exc) if attempt < ATTEMPTS and not isinstance(action, (SaveBackup, Prompt)) else None
+            if seen == "reset":
+                return _RESET
+            if seen == "back":
+                return self._do(action, attempt + 1)
+            return {"reply": exc}
         except VnhostError as exc:
             return {"reply": exc}
         raise TypeError("unknown action {!r}".format(action))
 
+    # ---- resets and re-plugs ------------------------------------------------------------------
+
+    def _ride_out(self, exc):
+        """After a silence or a vanished port: "reset" when the device is back with its registers
+        reverted (a reset, or a re-plug that cut its power), "back" when it is back as it was, None
+        when it did not come back (or another device did)."""
+        try:
+            if isinstance(exc, PortError):
+                if not self._replugged(exc):
+                    return None
+            elif not self._answers_again():
+                return None
+            return "reset" if self._reverted() else "back"
+        except VnhostError as again:
+            log.debug("the device did not come back: %s", again)
+            return None
+
+    def _answers_again(self):
+        d = self.device
+        deadline = d.clock.now() + REBOOT_GRACE
+        while True:
+            try:
+                d.transact("RRG", [1], retries=0)
+                return True
+            except NoResponseError:
+                if d.clock.now() >= deadline:
+                    return False
+
+    def _replugged(self, exc):
+        d, m = self.device, self.machine
+        path = self.port or d.url
+        if not path or self.replug_grace <= 0 or m.info is None:
+            return False
+        log.warning("the port failed (%s); trying to open %s again for %.0f s", exc, path, self.replug_grace)
+        deadline = d.clock.now() + self.replug_grace
+        while True:
+            try:
+                info = d.reopen(path)
+                break
+            except VnhostError as again:
+                if d.clock.now() >= deadline:
+                    log.error("%s did not come back within %.0f s: %s", path, self.replug_grace, again)
+                    return False
+                d.clock.sleep(0.5)
+        if info.serial_number != m.info.serial_number:
+            log.error("a different device (serial number %s, not %s) came back on %s: not touching it",
+                      info.serial_number, m.info.serial_number, path)
+            d.close()
+            return False
+        log.warning("%s is back (serial number %s)", path, info.serial_number)
+        m.notes.append("the port vanished and came back (the same serial number {})".format(info.serial_number))
+        return True
+
+    def _reverted(self):
+        """A register written in this run no longer reads back what was written."""
+        from ..registers import MagCalControl
+        for cls, value in self._written.items():
+            if cls is MagCalControl and value.hsi_mode == 2:
+                continue
+            if not same(self.device.read_register(cls), value):
+                log.warning("register %d no longer holds what was written: the device reset", cls.id)
+                return True
+        return False
+
+
+
     def _listen(self, seconds):
         clock = self.device.clock
         deadline = clock.now() + seconds
+        gap = max(1.0, 3.0 / self.machine._stream_rate())
         messages, answer = [], None
+        last = clock.now()
         while clock.now() < deadline and self.signal is None:
             message = self.device.read_async(timeout=min(0.1, max(deadline - clock.now(), 0.0)))
             if message is not None:
                 messages.append(message)
+                last = clock.now()
+            elif clock.now() - last > gap and self.machine.phase != "rollback":
+                # the stream paused: a reset (about 1.5 s of silence, then flash values) or a hiccup
+                seen = self._ride_out(NoResponseError("the stream stopped"))
+                if seen == "reset":
+                    return _RESET
+                if seen is None:
+                    break
+                last = clock.now()
             if self.ui.enter_pressed():
                 answer = "enter"
                 break

@@ -104,8 +104,9 @@ class SimulatedVN100:
         self._reboot_until = -math.inf
         self._silent = False
         self._async_paused = False
-        self._faults = sorted((t, name) for name in ("noise_at", "reset_at", "silent_at", "close_at")
+        self._faults = sorted((t, name) for name in ("noise_at", "reset_at", "silent_at", "close_at", "replug_at")
                               for t in [o[name]] if t is not None)
+        self._replug_until = None
         self.last_time = 0.0
 
     # ---- state ---------------------------------------------------------------------------------
@@ -214,6 +215,25 @@ class SimulatedVN100:
             self._silent = True
         elif name == "close_at":
             self.closed = True
+        elif name == "replug_at":
+            self.closed = True
+            self._replug_until = t + self.options["replug_seconds"]
+
+    def plug_in(self, now):
+        """The port is opened again after ``replug_at``: True once the device is back (with its
+        registers as they were, or from flash when it lost power), False while it is still away."""
+        self._advance(now)
+        if not self.closed:
+            return True
+        if self._replug_until is None or now < self._replug_until:
+            return False
+        self.closed, self._replug_until = False, None
+        self._replies.clear()     # what it sent while unplugged went nowhere
+        self._samples.clear()
+        self._inbuf = b""
+        if self.options["replug_power"] == "lost":
+            self._reboot(now)
+        return True
 
     def next_event(self):
         """Simulated time of the next byte this device will send (inf if none is due)."""

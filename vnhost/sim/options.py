@@ -143,6 +143,11 @@ OPTIONS = (
     Option("reset_at", _time, None, "a spontaneous reset at this time (registers revert to flash)"),
     Option("silent_at", _time, None, "the device goes silent at this time"),
     Option("close_at", _time, None, "the port closes (unplugged) at this time"),
+    Option("replug_at", _time, None, "the cable is pulled at this time and plugged in again replug_seconds "
+                                     "later (in-process vnsim:// only)"),
+    Option("replug_seconds", _positive, 2.0, "with replug_at: how long the device stays unplugged"),
+    Option("replug_power", _choice("kept", "lost"), "kept",
+           "with replug_at: the device kept its power (registers as they were) or lost it (flash values)"),
     Option("baud_mismatch", _baud, None,
            "the device's true baud rate: bytes are garbled until the host sets it"),
     Option("number_format", _choice("profile", "fixed", "exp", "short"), "profile",

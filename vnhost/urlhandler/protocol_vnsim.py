@@ -43,6 +43,12 @@ class Serial:
         self._url = url
 
     def open(self):
+        if self.sim is not None:   # the same simulated device, plugged in again
+            if not self.sim.plug_in(self.vn_clock.now()):
+                raise OSError(errno.ENOENT, "no such device (the simulated cable is pulled)")
+            self._out.clear()
+            self.is_open = True
+            return
         options = from_url(self._url)
         self.vn_clock = make_clock(options["speed"])
         self.sim = SimulatedVN100(options)
