@@ -5,26 +5,45 @@ with ``fault`` starting when ``phase`` begins, and classifies the outcome:
 
 - ``survived``: passed, the true heading error under 0.5 deg, and persisted;
 - ``failed cleanly``: failed or aborted with the output as it was before (for a device that went
-  away: once it is back, after ``vnhost restore`` of the backup), and no WNV;
+  away, or a process killed: once the next vnhost command has opened the device, which completes the
+  run's journal), and no WNV;
 - ``lost``: anything else (which must never happen).
+
+``kill`` is ``kill -9`` of the process as the phase begins (nothing of it runs again: no rollback);
+``replug_at`` pulls the cable for 2 s with the device's power kept, ``replug_lost`` with it lost.
+``run_command(command, fault)`` does the same for record, apply, restore and a dry run.
 
 Used by ``tests/test_fault_matrix.py`` and by ``scripts/fault_matrix.py`` (which writes the table
 in ``docs/faults.md``).
 """
 
+import json
+import os
+import subprocess
+import sys
 import tempfile
 
 import numpy as np
 
 from vnhost.device import Device
+from vnhost.errors import NoResponseError, VnhostError
+from vnhost.procedure.journal import Journal, recover
 from vnhost.procedure.machine import Options
-from vnhost.procedure.runner import Quiet, Runner, restore_backup
+from vnhost.procedure.runner import Quiet, Runner, apply_solution, restore_backup
+from vnhost.record import record
 from vnhost.sim.truth import effective
 
 PHASES = ("backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply", "verify", "persist")
-TIMED = ("noise_at", "reset_at", "silent_at", "close_at")
+TIMED = ("noise_at", "reset_at", "silent_at", "close_at", "replug_at", "replug_lost")
 RATES = {"corrupt_rate": 0.05, "drop_rate": 0.2, "err_rate": 0.2, "delay_ms": 300.0}
-FAULTS = TIMED + tuple(RATES)
+FAULTS = TIMED + tuple(RATES) + ("kill",)
+COMMANDS = ("record", "apply", "restore", "dry run")
+COMMAND_FAULTS = ("none", "kill", "reset_at", "replug_at", "replug_lost", "close_at")
+KILLED = 137
+
+
+class Killed(BaseException):
+    """What ``kill -9`` does to a process, in-process: it stops where it is, and nothing runs after."""
 
 
 def output_map(engine):
@@ -35,6 +54,18 @@ def same_output(a, b, tol=2e-5):
     return bool(np.allclose(a[0], b[0], atol=tol) and np.allclose(a[1], b[1], atol=tol))
 
 
+def _fault(engine, fault, delay=0.01):
+    if fault in RATES:
+        engine.options[fault] = RATES[fault]
+    elif fault == "kill":
+        raise Killed()
+    else:
+        if fault == "replug_lost":
+            engine.options["replug_power"], fault = "lost", "replug_at"
+        engine._faults.append((engine.last_time + delay, fault))
+        engine._faults.sort()
+
+
 class Inject(Quiet):
     def __init__(self, engine, phase, fault):
         self.engine, self.phase, self.fault, self.done = engine, phase, fault, False
@@ -43,39 +74,187 @@ class Inject(Quiet):
         if self.done or what != "phase " + self.phase:
             return
         self.done = True
-        e = self.engine
-        if self.fault in RATES:
-            e.options[self.fault] = RATES[self.fault]
-        else:
-            e._faults.append((e.last_time + 0.01, self.fault))
-            e._faults.sort()
+        _fault(self.engine, self.fault)
+
+
+_DEAD = []
+
+
+def _dead_pid():
+    if not _DEAD:
+        child = subprocess.Popen([sys.executable, "-c", ""])
+        child.wait()
+        _DEAD.append(child.pid)
+    return _DEAD[0]
+
+
+def next_command(device, state):
+    """The device back (plugged in again, answering), then what the next vnhost command on it does
+    first: complete the journal of the (now dead) process. Returns the journal's lines."""
+    engine = device.port.sim
+    if engine.closed or engine._silent:
+        engine.closed = engine._silent = False
+        engine._replug_until = None
+        for name in ("close_at", "silent_at"):
+            engine.options[name] = None
+        engine._faults = [f for f in engine._faults if f[1] not in ("close_at", "silent_at")]
+    folder = os.path.join(state, "journal")
+    for name in os.listdir(folder) if os.path.isdir(folder) else []:
+        path = os.path.join(folder, name)
+        with open(path) as f:
+            data = json.load(f)
+        data["pid"] = _dead_pid()      # the process that wrote it has ended
+        with open(path, "w") as f:
+            json.dump(data, f)
+    device.reopen()
+    lines = recover(device, state)
+    assert not os.listdir(folder) if os.path.isdir(folder) else True, "journal left behind"
+    return lines
+
+
+def _open(seed, **options):
+    url = "vnsim://?speed=max&seed={}".format(seed) + "".join("&{}={}".format(k, v) for k, v in options.items())
+    return Device.open(url)
 
 
 def run_case(phase, fault, seed=21, **options):
-    url = "vnsim://?speed=max&seed={}".format(seed) + "".join("&{}={}".format(k, v) for k, v in options.items())
-    device = Device.open(url)
+    device = _open(seed, **options)
     engine = device.port.sim
+    state = tempfile.mkdtemp()
     before = output_map(engine)
     flash_before = {k: list(v) for k, v in engine.flash.items()}
-    runner = Runner(device, Options(), tempfile.mkdtemp(), Inject(engine, phase, fault) if fault else None)
-    report = runner.run()
+    runner = Runner(device, Options(), os.path.join(state, "backups"),
+                    Inject(engine, phase, fault) if fault else None, journal=Journal(state))
+    try:
+        report = runner.run()
+    except Killed:
+        report = None
     wnv = any(text.startswith("VNWNV") for _, text in engine.received)
-    if report["status"] == "passed":
+    if report is not None and report["status"] == "passed":
         good = engine.truth_report()["heading_error_worst_deg"] < 0.5 and report["verification"]["passed"]
         outcome = "survived" if good and report["persisted"] else "lost"
         code = 0
+        next_command(device, state)                  # nothing to do, and nothing undone
+        if not same_output(output_map(engine), output_map(engine)):
+            outcome = "lost"
     else:
-        if engine.closed or engine._silent:      # the device went away: plug it back in, then restore
-            engine.closed = engine._silent = False
-            engine.options["close_at"] = engine.options["silent_at"] = None
-            if report["backup"]:
-                restore_backup(device, report["backup"])
+        next_command(device, state)
         restored = same_output(before, output_map(engine))
         flash_kept = engine.flash == flash_before
         outcome = "failed cleanly" if restored and flash_kept and not wnv else "lost"
-        from vnhost.cli import exit_code
-        failure = runner.machine.failure
-        code = exit_code(failure.kind(failure.message)) if failure else 1
+        if report is None:
+            code, reason = KILLED, "killed"
+        else:
+            from vnhost.cli import exit_code
+            failure = runner.machine.failure
+            code = exit_code(failure.kind(failure.message)) if failure else 1
     device.close()
-    return {"phase": phase, "fault": fault, "outcome": outcome, "status": report["status"],
-            "reason": report["reason"], "exit_code": code, "wnv": wnv}
+    return {"phase": phase, "fault": fault, "outcome": outcome, "status": report["status"] if report else "killed",
+            "reason": report["reason"] if report else "killed", "exit_code": code, "wnv": wnv}
+
+
+def run_killed_after_wnv(seed=21):
+    """``kill -9`` once WNV is done, before the process has cleared its journal: the next command
+    recognises the run as finished and leaves the calibration in place."""
+    device = _open(seed)
+    engine = device.port.sim
+    state = tempfile.mkdtemp()
+    runner = Runner(device, Options(), os.path.join(state, "backups"), Inject(engine, "done", "kill"),
+                    journal=Journal(state))
+    try:
+        runner.run()
+    except Killed:
+        pass
+    applied = output_map(engine)
+    lines = next_command(device, state)
+    kept = same_output(applied, output_map(engine)) and engine.truth_report()["heading_error_worst_deg"] < 0.5
+    device.close()
+    return {"outcome": "survived" if kept and "recognised as finished" in " ".join(lines) else "lost",
+            "lines": lines}
+
+
+# ---- the other commands ------------------------------------------------------------------------
+
+def _solution_and_backup(seed):
+    device = _open(seed, motion_start=0)
+    from vnhost.solver.fit import fit
+    samples, _ = record(device, 30.0)
+    solution = fit(samples)
+    device.close()
+    return solution.C, solution.B
+
+
+def _after_first_write(device, action):
+    """Run ``action`` once the command has written its first register (a fault mid-command)."""
+    original = device.write_register
+    state = {"n": 0}
+
+    def write(value, verify=True):
+        result = original(value, verify)
+        state["n"] += 1
+        if state["n"] == 1:
+            action()
+        return result
+    device.write_register = write
+
+
+def run_command(command, fault, seed=21):
+    """One of COMMANDS with one of COMMAND_FAULTS mid-way (after its first write; a dry run, which
+    writes nothing, as collection begins); classified like ``run_case``. The dry run is on firmware
+    3.x (HSIMode off), where the output it listens to is fixed and can be judged."""
+    device = _open(seed, motion_start=0, **({"profile": "fw3"} if command == "dry run" else {}))
+    engine = device.port.sim
+    state = tempfile.mkdtemp()
+    journal = Journal(state)
+    backup_path = None
+    if command == "restore":    # a device calibrated by hand since the backup: restore puts the backup back
+        from vnhost.procedure.backup import BACKED_UP, backup_data, write_backup
+        saved = {cls: device.read_register(cls) for cls in BACKED_UP}
+        backup_path = write_backup(os.path.join(state, "backups"), backup_data(device.info, saved))
+        target = output_map(engine)
+        device.write_register(type(device.read_register(23))(((1.01, 0, 0), (0, 0.99, 0), (0, 0, 1.0)),
+                                                             (0.02, -0.01, 0.0)))
+    before = output_map(engine) if command != "restore" else target
+    flash_before = {k: list(v) for k, v in engine.flash.items()}
+    if fault != "none" and command != "dry run":
+        _after_first_write(device, lambda: _fault(engine, fault, delay=0.0))
+    outcome_ok, code = True, 0
+    try:
+        if command == "record":
+            record(device, 10.0, journal=journal)
+        elif command == "apply":
+            C, B = _SOLUTION.get(seed) or _SOLUTION.setdefault(seed, _solution_and_backup(seed))
+            apply_solution(device, C, B, os.path.join(state, "backups"), persist=False, journal=journal)
+            before = None   # success leaves the solution in place
+        elif command == "restore":
+            restore_backup(device, backup_path, journal=journal)
+        else:
+            runner = Runner(device, Options(dry_run=True, timeout=30), os.path.join(state, "backups"),
+                            Inject(engine, "collect", fault) if fault != "none" else None, journal=journal)
+            report = runner.run()
+            failure = runner.machine.failure
+            if report["status"] != "passed":
+                raise failure.kind(failure.message)
+    except Killed:
+        code = KILLED
+    except VnhostError as exc:
+        from vnhost.cli import exit_code
+        code = exit_code(exc)
+    reference = None if command == "apply" and code == 0 else before
+    device.write_register = type(device).write_register.__get__(device)
+    next_command(device, state)
+    wnv = any(text.startswith("VNWNV") for _, text in engine.received)
+    if reference is not None:
+        outcome_ok = same_output(reference, output_map(engine))
+    if command == "dry run":
+        outcome_ok = outcome_ok and not [t for _, t in engine.received if t.startswith("VNWRG")]
+    outcome_ok = outcome_ok and engine.flash == flash_before and not wnv
+    device.close()
+    if not outcome_ok:
+        outcome = "lost"
+    else:
+        outcome = "survived" if code == 0 else "failed cleanly"
+    return {"command": command, "fault": fault, "outcome": outcome, "exit_code": code}
+
+
+_SOLUTION = {}

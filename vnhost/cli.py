@@ -469,13 +469,15 @@ def verify(path, solution, max_norm_variation, as_json):
 @click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
 @click.option("--allow-offsets-only", is_flag=True,
               help="On planar motion, calibrate the hard iron in the plane instead of refusing.")
+@click.option("--replug-grace", type=Number(0.0), default=30.0, show_default=True,
+              help="Seconds to keep reopening a port that vanished (a re-plugged cable) before giving up.")
 @click.option("--backup-dir", type=click.Path(file_okay=False), default=None,
               help="Where backups go (default: STATE_DIR/backups).")
 @state_dir_option
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, writable=True), default=None,
               help="Also write the JSON report here.")
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
-              no_persist, dry_run, allow_offsets_only, backup_dir, state_dir, report_path):
+              no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir, report_path):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
     Backs up, resets the on-board estimator, collects while the device is turned, validates,
@@ -494,7 +496,8 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     state_dir = _state_dir(state_dir)
     backup_dir = backup_dir or os.path.join(state_dir, "backups")
     with _open(port, baud, state_dir) as device:
-        runner = Runner(device, options, backup_dir, ui, port=port, journal=_journal(state_dir))
+        runner = Runner(device, options, backup_dir, ui, port=port, journal=_journal(state_dir),
+                        replug_grace=replug_grace)
         report = runner.run()
     ui.progress.done()
     if not dry_run:   # a dry run writes nothing, the history included
