@@ -59,3 +59,72 @@ def test_kill_9_during_collection_is_repaired_by_the_next_info(tmp_path):
     assert same_output(output_of(before), output_of(after))
     assert os.listdir(os.path.join(state, "journal")) == [] and quiet == ""
     assert same_output(output_of(after), output_of(again))
+
+
+def _dead_entry(state, **changes):
+    """Make every journal entry under ``state`` look like the record of a process that has ended."""
+    child = subprocess.Popen([sys.executable, "-c", ""])
+    child.wait()
+    folder = os.path.join(state, "journal")
+    for name in os.listdir(folder):
+        path = os.path.join(folder, name)
+        data = json.load(open(path))
+        data.update(pid=child.pid, **changes)
+        json.dump(data, open(path, "w"))
+
+
+def test_recover_without_a_port_uses_the_port_the_journal_names(tmp_path):
+    state = str(tmp_path)
+    with SimProcess("--motion", "still") as sim:
+        before, _ = _info(sim.path, state)
+        device = Device.open(sim.path)
+        saved = {cls: device.read_register(cls) for cls in (MagCompensation, MagCalControl)}
+        Journal(state).begin("apply", device.info, sim.path, saved, device.generation)
+        device.write_register(MagCompensation(((1.1, 0, 0), (0, 0.9, 0), (0, 0, 1.0)), (0.1, 0.0, 0.0)))
+        device.close()                                # as if killed here
+        nothing = vnhost("recover", env={"VNHOST_STATE_DIR": state})
+        assert "nothing to recover" in nothing.stdout     # the process is still "alive": ours
+        _dead_entry(state)
+        result = vnhost("recover", env={"VNHOST_STATE_DIR": state})
+        after, _ = _info(sim.path, state)
+    assert result.returncode == 0, result.stderr
+    assert "unfinished `vnhost apply`" in result.stdout and "registers 23 written back" in result.stdout
+    assert same_output(output_of(before), output_of(after))
+
+
+def test_a_journal_in_its_persist_phase_whose_registers_hold_the_solution_is_finished(tmp_path):
+    state = str(tmp_path)
+    device = Device.open("vnsim://?speed=max")
+    saved = {cls: device.read_register(cls) for cls in (MagCompensation, MagCalControl)}
+    entry = Journal(state).begin("calibrate", device.info, "vnsim://", saved, device.generation)
+    solution = MagCompensation(((1.02, 0, 0), (0, 0.98, 0), (0, 0, 1.0)), (0.05, -0.02, 0.01))
+    control = MagCalControl(0, 1, 5)
+    device.write_register(solution)
+    device.write_register(control)
+    entry.update(phase="persist", applied=encode_registers({MagCompensation: solution, MagCalControl: control}))
+    device.write_settings()
+    _dead_entry(state, persisted=True)
+    lines = recover(device, state)
+    assert len(lines) == 1 and "recognised as finished" in lines[0] and "written it to flash" in lines[0]
+    assert device.read_register(MagCompensation) == solution
+    assert os.listdir(os.path.join(state, "journal")) == []
+
+
+def test_a_killed_register_write_is_undone_by_the_next_command(tmp_path):
+    state = str(tmp_path)
+    device = Device.open("vnsim://?speed=max")
+    old = device.read_register(MagCompensation)
+    Journal(state).begin("register write", device.info, "vnsim://", {MagCompensation: old}, device.generation)
+    device.write_register(MagCompensation(((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0)), (0.3, 0.0, 0.0)))
+    _dead_entry(state)
+    lines = recover(device, state)
+    assert "unfinished `vnhost register write`" in lines[0]
+    assert device.read_register(MagCompensation) == old
+
+
+def test_a_journal_that_cannot_be_written_stops_the_run_before_any_write(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    result = vnhost("calibrate", "--port", "vnsim://?speed=max", "--yes", "--state-dir", str(blocker / "state"),
+                    "--backup-dir", str(tmp_path / "b"))
+    assert result.returncode == 78 and "Traceback" not in result.stderr and "journal" in result.stderr
