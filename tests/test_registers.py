@@ -34,7 +34,8 @@ def test_optional_port_field():
     assert SerialBaudRate(9600).encode() == ["9600"]
 
 
-@pytest.mark.parametrize("cls", sorted(REGISTERS.values(), key=lambda c: c.id))
+@pytest.mark.parametrize("cls", sorted((c for c in REGISTERS.values() if not hasattr(c, "from_flat")),
+                                        key=lambda c: c.id))   # 75-77 vary in length: tests/test_binary.py
 def test_every_register_round_trips_and_checks_its_field_count(cls):
     least, most = cls.field_count()
     sample = ["VN-100" if kind == "s" else "1" for _, kind, _ in cls.layout

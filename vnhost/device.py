@@ -18,9 +18,10 @@ from collections import deque, namedtuple
 
 import serial
 
+from .binary import StreamSplitter, message as binary_message
 from .errors import (ConfigError, DeviceError, FramingError, NoDeviceError, NoResponseError, ParseError,
                      PortBusyError, PortError, ProtocolError, WriteVerifyError)
-from .protocol import (CHECKSUM_16, CHECKSUM_8, COMMANDS, LineSplitter, field_resolution, frame,
+from .protocol import (CHECKSUM_16, CHECKSUM_8, COMMANDS, field_resolution, frame,
                        parse_async, parse_error_code, parse_int, parse_packet)
 from .registers import (CommunicationProtocolControl, FirmwareVersion, HardwareRevision, MagCalControl,
                         ModelNumber, SerialBaudRate, SerialNumber, firmware_generation, register_class)
@@ -81,7 +82,7 @@ class Device:
         self.async_capacity = async_queue
         self.async_dropped = 0
         self.malformed = 0
-        self._splitter = LineSplitter()
+        self._splitter = StreamSplitter()   # ASCII lines, and binary packets (registers 75-77)
         self._packets = deque()
         self._stale = {}
         self.url = None               # what it was opened as, for reopen()
@@ -320,12 +321,19 @@ class Device:
     def _ingest(self, data):
         if not data:
             return
-        for line in self._splitter.feed(data):
+        lines, packets = self._splitter.feed(data)
+        for line in lines:
             try:
                 self._packets.append(parse_packet(line))
             except FramingError as exc:
                 self.malformed += 1
                 log.debug("skipped a malformed line: %s", exc)
+        for packet in packets:   # binary output is never a reply: straight to the asynchronous queue
+            try:
+                self._queue_message(binary_message(packet, self.clock.now()))
+            except (FramingError, ValueError) as exc:
+                self.malformed += 1
+                log.debug("skipped a binary packet: %s", exc)
 
     def poll(self):
         """Take in what has arrived, without waiting; queue asynchronous lines. Returns their count."""
@@ -350,6 +358,9 @@ class Device:
             self.malformed += 1
             log.debug("skipped an asynchronous line: %s", exc)
             return
+        self._queue_message(message)
+
+    def _queue_message(self, message):
         if len(self.async_messages) >= self.async_capacity:
             self.async_messages.popleft()
             self.async_dropped += 1
@@ -359,11 +370,14 @@ class Device:
         """The oldest queued asynchronous message, waiting up to ``timeout``; None if none came."""
         deadline = self.clock.now() + timeout
         while not self.async_messages:
-            packet = self._next_packet(deadline)
-            if packet is None:
+            if self._packets:
+                packet = self._packets.popleft()
+                if packet.cmd not in COMMANDS and packet.cmd != "ERR":
+                    self._queue_async(packet)
+                continue
+            if self.clock.now() >= deadline:
                 return None
-            if packet.cmd not in COMMANDS and packet.cmd != "ERR":
-                self._queue_async(packet)
+            self._ingest(self._read_chunk())
         return self.async_messages.popleft()
 
     # ---- registers -----------------------------------------------------------------------------

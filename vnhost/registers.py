@@ -356,6 +356,84 @@ class CalculatedMagCal(Register):
     B: Vec3 = ZERO3
 
 
+@dataclass(frozen=True)
+class BinaryOutput(Register):
+    """Registers 75-77 (Binary Output 1-3): AsyncMode (0 off, 1 or 2 a serial port, 3 both),
+    RateDivisor (of the IMU's 800 Hz), OutputGroup, then one field mask per group bit set. On the
+    wire the group and the field masks are hex (``$VNWRG,75,2,16,01,0029``); ``fields`` is the
+    tuple of masks in group-bit order."""
+
+    writable = True
+    layout = (("async_mode", "i", ""), ("rate_divisor", "i", ""), ("group", "i", ""), ("fields", "i8", ""))
+    async_mode: int = 0
+    rate_divisor: int = 0
+    group: int = 0
+    fields: Tuple[int, ...] = ()
+
+    @classmethod
+    def field_count(cls):
+        return 3, 3 + 7
+
+    @classmethod
+    def decode(cls, fields):
+        if len(fields) < 3:
+            raise ParseError("register {} has {} fields, expected at least 3".format(cls.id, len(fields)))
+        try:
+            group = int(fields[2].strip(), 16)
+            masks = tuple(int(f.strip(), 16) for f in fields[3:])
+        except ValueError:
+            raise ParseError("register {}: the group and field masks are hex, not {!r}".format(
+                cls.id, ",".join(fields[2:]))) from None
+        if len(masks) != bin(group).count("1"):
+            raise ParseError("register {}: group {:02X} takes {} field masks, not {}".format(
+                cls.id, group, bin(group).count("1"), len(masks)))
+        return cls(parse_int(fields[0]), parse_int(fields[1]), group, masks)
+
+    @classmethod
+    def from_flat(cls, flat):
+        return cls(int(flat[0]), int(flat[1]), int(flat[2]), tuple(int(v) for v in flat[3:]))
+
+    def encode(self):
+        return ["%d" % self.async_mode, "%d" % self.rate_divisor, "%02X" % self.group] + \
+            ["%04X" % m for m in self.fields]
+
+    def flat(self):
+        return [self.async_mode, self.rate_divisor, self.group] + list(self.fields)
+
+    def masks(self):
+        """{group bit: field mask}."""
+        groups = [i for i in range(8) if self.group >> i & 1]
+        return dict(zip(groups, self.fields))
+
+    def rate(self):
+        """Packets per second, 0 when off."""
+        return 800.0 / self.rate_divisor if self.async_mode and self.rate_divisor else 0.0
+
+    def off(self):
+        return type(self)(0, self.rate_divisor, self.group, self.fields)
+
+
+@_register
+class BinaryOutput1(BinaryOutput):
+    id = 75
+    title = "Binary Output 1"
+
+
+@_register
+class BinaryOutput2(BinaryOutput):
+    id = 76
+    title = "Binary Output 2"
+
+
+@_register
+class BinaryOutput3(BinaryOutput):
+    id = 77
+    title = "Binary Output 3"
+
+
+BINARY_OUTPUTS = (BinaryOutput1, BinaryOutput2, BinaryOutput3)
+
+
 # ---- register 44 by firmware generation ----------------------------------------------------------
 
 class HsiMode(enum.Enum):

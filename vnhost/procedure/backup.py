@@ -90,7 +90,10 @@ def decode_registers(flat_by_id):
     registers = {}
     for key, flat in flat_by_id.items():
         cls = register_class(key)
-        registers[cls] = cls.decode([repr(v) if isinstance(v, float) else str(v) for v in flat])
+        if hasattr(cls, "from_flat"):
+            registers[cls] = cls.from_flat(flat)
+        else:
+            registers[cls] = cls.decode([repr(v) if isinstance(v, float) else str(v) for v in flat])
     return registers
 
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..protocol import ASYNC_RATES, ASYNC_TYPES, BAUD_RATES, checksum8, crc16
 from ..registers import HSI_MODE_WIRE, HSI_OUTPUT_WIRE, REGISTERS, HsiMode, HsiOutput, firmware_generation
+from .binary_output import BINARY_REGISTERS, FACTORY as BINARY_FACTORY, BinaryOutputs
 from .estimator import TICK, OnboardEstimator
 from .motion import make_motion
 from .options import from_mapping
@@ -45,6 +46,7 @@ _ASYNC_GROUPS = {
 }
 _SENSOR_REGISTERS = {8: ("ypr",), 9: ("quat",), 17: ("mag",), 18: ("accel",), 19: ("gyro",),
                      20: ("mag", "accel", "gyro"), 27: ("ypr", "mag", "accel", "gyro")}
+_MEASUREMENT_REGISTERS = (15, 54, 80, 239)   # read by other clients: sim/binary_output.py
 _NUMBER = re.compile(r"\s*[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?\s*\Z")
 _IDENTITY12 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
 
@@ -87,6 +89,7 @@ class SimulatedVN100:
         readback = o["hsi_reset"]
         self.hsi_reset_readback = self.profile.hsi_reset_readback if readback == "profile" else readback
         self.line_ending = {"crlf": b"\r\n", "lf": b"\n", "cr": b"\r"}[o["line_ending"]]
+        self.binary = BinaryOutputs(self)
         self.flash = self._factory_registers()
         if o["baud_mismatch"]:
             self.flash[5] = [o["baud_mismatch"]]
@@ -119,6 +122,7 @@ class SimulatedVN100:
             30: [0, 0, 0, 0, 1, 0, 1],
             44: list(self.profile.reg44),
             47: list(_IDENTITY12),
+            75: list(BINARY_FACTORY), 76: list(BINARY_FACTORY), 77: list(BINARY_FACTORY),
         }
         if self.options["calibrated"]:  # calibrated earlier: register 23 holds the solution of then
             C, B = self.truth.true_solution
@@ -170,10 +174,13 @@ class SimulatedVN100:
         while True:
             fault_t = self._faults[0][0] if self._faults else math.inf
             sample_t = self._next_sample() if self._async_active() else math.inf
-            t = min(fault_t, self._next_tick, sample_t)
+            binary_t, binary_reg = self.binary.next_time()
+            t = min(fault_t, self._next_tick, sample_t, binary_t)
             if t > now:
                 break
-            if t == fault_t:
+            if t == binary_t and t < min(fault_t, self._next_tick, sample_t):
+                self.binary.emit(t, binary_reg)
+            elif t == fault_t:
                 self._fault(*self._faults.pop(0))
             elif t == self._next_tick:
                 self._tick(t)
@@ -244,6 +251,7 @@ class SimulatedVN100:
                  self._faults[0][0] if self._faults else math.inf]
         if self._async_active():
             times.append(self._next_sample())
+        times.append(self.binary.next_time()[0])
         return min(times)
 
     def output(self, now):
@@ -350,6 +358,8 @@ class SimulatedVN100:
         cls = REGISTERS.get(reg)
         if reg not in self.regs or reg == 47:
             raise CommandError(E_ACCESS)
+        if reg in BINARY_REGISTERS:
+            return self._write_binary(reg, args[1:], now)
         least, most = cls.field_count()
         values = args[1:]
         if len(values) < least:
@@ -413,6 +423,7 @@ class SimulatedVN100:
         self.known_disturbance = False
         self._inbuf = b""
         self._origin, self._k = self._reboot_until, 0
+        self.binary.reloaded(self._reboot_until)
 
     # ---- registers -----------------------------------------------------------------------------
 
@@ -420,7 +431,8 @@ class SimulatedVN100:
         if not re.fullmatch(r"\s*\d{1,3}\s*", text):
             raise CommandError(E_PARAM)
         reg = int(text)
-        if reg not in self.regs and reg not in (1, 2, 3, 4, 46) and reg not in _SENSOR_REGISTERS:
+        if reg not in self.regs and reg not in (1, 2, 3, 4, 46) and reg not in _SENSOR_REGISTERS \
+                and reg not in _MEASUREMENT_REGISTERS:
             raise CommandError(E_REGISTER)
         return reg
 
@@ -439,6 +451,10 @@ class SimulatedVN100:
             return [self._format_number(v) for group in _SENSOR_REGISTERS[reg] for v in values[group]]
         if reg == 46:
             return self._format_register(46, self._status())
+        if reg in _MEASUREMENT_REGISTERS:
+            return [self._format_number(v) for v in self.binary.measurement(reg, now, self._rng_reads)]
+        if reg in BINARY_REGISTERS:
+            return self.binary.format(self.regs[reg])
         return self._format_register(reg, self.regs[reg])
 
     def _status(self):
@@ -531,15 +547,36 @@ class SimulatedVN100:
         self.regs[44] = [mode, output, rate]
         return self.regs[44]
 
-    def _check_bandwidth(self, ador, rate):
+    def _ascii_load(self, ador, rate):
+        """Bytes per second of the ASCII output ``ador`` at ``rate`` Hz."""
         header = ASYNC_TYPES.get(ador)
         if header is None or not rate:
-            return
+            return 0.0
         fields = sum(len(_ASYNC_FORMAT[g] % 0.0) + 1 for g in _ASYNC_GROUPS[header]
                      for _ in range({"ypr": 3, "quat": 4}.get(g, 1 if g in ("temp", "pressure") else 3)))
-        length = len("$VN" + header + "*XX\r\n") + fields
-        if length * 10 * rate > self.baud:
+        return (len("$VN" + header + "*XX\r\n") + fields) * rate
+
+    def _check_bandwidth(self, ador, rate, regs=None):
+        """Error 12 when the ASCII output asked for and the binary outputs would not fit the link."""
+        ascii_load = self._ascii_load(ador, rate)
+        binary_load = self.binary.load(regs)
+        if ascii_load and (ascii_load + binary_load) * 10 > self.baud:
             raise CommandError(E_BAUD)
+        if ascii_load * 10 > self.baud:
+            raise CommandError(E_BAUD)
+
+    def _write_binary(self, reg, args, now):
+        values = self.binary.parse(args)
+        if values is None:
+            raise CommandError(E_PARAM)
+        trial = dict(self.regs)
+        trial[reg] = values
+        active_ascii = 0.0 if self._async_paused else self._ascii_load(self.regs[6][0], self.regs[7][0])
+        if (self.binary.load(trial) + active_ascii) * 10 > self.baud and values[0]:
+            raise CommandError(E_BAUD)
+        self.regs[reg] = values
+        self.binary.written(reg, now)
+        self._reply(now, "WRG", [self._id_text(reg)] + self.binary.format(values))
 
     # ---- output --------------------------------------------------------------------------------
 
