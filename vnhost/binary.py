@@ -195,3 +195,24 @@ class StreamSplitter:
             self.bad_packets += 1
             return -1
         return n
+
+
+#: Which fields give each value vnhost reads, compensated as the ASCII output is.
+PROVIDES = {"mag": ((0, 10), (2, 8)), "accel": ((0, 8), (2, 9)), "gyro": ((0, 5), (2, 10))}
+
+
+def carries(output, *names):
+    """Whether a BinaryOutput register value streams (AsyncMode on) every value in ``names``."""
+    if not output.rate():
+        return False
+    masks = output.masks()
+    return all(any(masks.get(g, 0) >> f & 1 for g, f in PROVIDES[name]) for name in names)
+
+
+def load(outputs):
+    """Bytes per second that BinaryOutput register values stream."""
+    total = 0.0
+    for out in outputs:
+        if out.rate():
+            total += (packet_length(out.group, out.masks()) or 0) * out.rate()
+    return total

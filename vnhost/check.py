@@ -3,8 +3,9 @@
 Nothing is written: the check reads registers 23, 44 and 47 for the record, then listens to the
 magnetometer as the device outputs it (compensated by whatever calibration is in place) and measures
 it with the verification metrics of ``vnhost.solver.metrics``: the norm's spread, the dip angle's
-spread, the heading error those allow. Where the asynchronous output carries no magnetometer, the
-check polls register 20 instead (a read changes nothing either).
+spread, the heading error those allow. With the ASCII output off, a binary output (registers 75-77)
+that carries the compensated magnetometer is listened to instead; where neither carries it, the
+check polls register 20 (a read changes nothing either).
 
 The verdict, in this order:
 
@@ -80,6 +81,15 @@ def listen(device, seconds, progress=None):
     if ador in COMPENSATED_ASYNC_TYPES and rate:
         t, mag, accel, gyro = collect(device, seconds, progress)
         return Samples(mag, t, accel, gyro, units="G"), "asynchronous output (register 6 = {}, {} Hz)".format(ador, rate)
+    if not (ador and rate):   # ASCII off: a binary output (registers 75-77) may carry the compensated field
+        from .binary import carries
+        from .registers import BINARY_OUTPUTS
+        for cls in BINARY_OUTPUTS:
+            value = device.read_optional(cls)
+            if value is not None and carries(value, "mag"):
+                t, mag, accel, gyro = collect(device, seconds, progress, binary_rate=value.rate())
+                return Samples(mag, t, accel, gyro, units="G"), "binary output (register {}, {:.0f} Hz)".format(
+                    cls.id, value.rate())
     return _poll(device, seconds, progress), "polling register 20 (the asynchronous output carries no " \
                                              "compensated magnetometer)"
 

@@ -79,10 +79,11 @@ class RawOutput:
         self.restore()
 
 
-def collect(device, seconds, progress=None):
+def collect(device, seconds, progress=None, binary_rate=None):
     """Read asynchronous messages for ``seconds`` of the device's clock: (t, mag, accel, gyro) arrays.
 
-    ``progress(elapsed, mags)`` is called now and then."""
+    The ASCII output's messages, or with ``binary_rate`` (Hz) the binary output's: one stream, never
+    both mixed. ``progress(elapsed, mags)`` is called now and then."""
     from .errors import NoResponseError
     clock = device.clock
     device.async_messages.clear()
@@ -94,7 +95,7 @@ def collect(device, seconds, progress=None):
         if message is None:
             raise NoResponseError("the device stopped sending asynchronous output")
         values = message.values
-        if "mag" not in values:
+        if "mag" not in values or (message.kind == "BIN") != bool(binary_rate):
             continue
         t.append(message.time - start)
         mag.append(values["mag"])
@@ -104,7 +105,7 @@ def collect(device, seconds, progress=None):
             last_report = clock.now()
             progress(clock.now() - start, mag)
     from .solver.data import regular_times
-    t = list(regular_times(t, device.read_register(AsyncDataOutputFrequency).rate or None))
+    t = list(regular_times(t, binary_rate or device.read_register(AsyncDataOutputFrequency).rate or None))
     accel = np.array(accel, float) if accel else np.zeros((0, 3))
     gyro = np.array(gyro, float) if gyro else np.zeros((0, 3))
     return (np.array(t, float), np.array(mag, float).reshape(-1, 3),

@@ -14,13 +14,17 @@ import os
 import time
 
 from ..errors import ConfigError
-from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, BinaryOutput1, BinaryOutput2,
+                         BinaryOutput3, CalculatedMagCal,
                          CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation,
                          register_class)
 
 #: What a calibration backs up, in the order a restore writes it back (47 is read-only: kept to fold).
+#: The binary outputs come after the ASCII output, so that a link that carried only one at a time
+#: is never asked to carry both; a device without them (error 8) has them left out (``OPTIONAL``).
 BACKED_UP = (MagCompensation, MagCalControl, AsyncDataOutputType, AsyncDataOutputFrequency,
-             CommunicationProtocolControl, CalculatedMagCal)
+             BinaryOutput1, BinaryOutput2, BinaryOutput3, CommunicationProtocolControl, CalculatedMagCal)
+OPTIONAL = (BinaryOutput1, BinaryOutput2, BinaryOutput3)
 FORMAT = 1
 
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import (ConfigError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError, RejectedError,
+from ..errors import (ConfigError, DeviceError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError, RejectedError,
                       VnhostError)
-from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+from ..registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
                          FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, ModelNumber, SerialNumber)
 from ..geometry import attitude_grid, compose, headings
@@ -140,6 +140,7 @@ class Calibration:
         self._still_since = None
         self._abort_requested = None
         self.events = []              # (phase, text) for a front end to show
+        self.stream = "ascii"         # which output is listened to: "ascii", or "binary" (registers 75-77)
 
     # ---- the one transition function ---------------------------------------------------------
 
@@ -219,6 +220,15 @@ class Calibration:
             return Done(self.report())
         if isinstance(reply, BaseException) and not isinstance(reply, VnhostError):
             raise reply
+        if isinstance(reply, DeviceError) and reply.code == 12 and self.phase == "check" and \
+                not getattr(self, "_binary_paused", False) and any(
+                    self.saved.get(cls) is not None and self.saved[cls].rate() for cls in BINARY_OUTPUTS):
+            # the link cannot carry the ASCII output beside the binary outputs: pause those, then retry
+            self._binary_paused = True
+            self.notes.append("the binary outputs were paused during the run: the link could not carry the "
+                              "ASCII output beside them (error 12); they are restored after")
+            self._queue, self._in_run, self._after = [], False, None
+            return self._check(now)
         if isinstance(reply, VnhostError) and self.phase != "rollback":
             return self._device_failed(now, reply)
         if self._in_run:
@@ -269,7 +279,7 @@ class Calibration:
         return self._run([Read(cls) for cls in BACKED_UP], self._backed_up, now)
 
     def _backed_up(self, now, replies):
-        self.saved = dict(zip(BACKED_UP, replies))
+        self.saved = {cls: value for cls, value in zip(BACKED_UP, replies) if value is not None}
         if self.options.dry_run:
             return self._check(now)
         return self._wait(SaveBackup(backup_data(self.info, self.saved, self.port)), self._backup_saved)
@@ -278,15 +288,35 @@ class Calibration:
         self.backup_path = reply
         return self._check(now)
 
+    def _binary_source(self):
+        """The binary output (registers 75-77) that streams the magnetometer and the accelerometer,
+        when the ASCII output does not (a device another program set up), else None."""
+        from ..binary import carries
+        if self.saved[AsyncDataOutputType].ador in (8, 13, 14, 19) and self.saved[AsyncDataOutputFrequency].rate:
+            return None
+        for cls in BINARY_OUTPUTS:
+            if cls in self.saved and carries(self.saved[cls], "mag", "accel"):
+                return self.saved[cls]
+        return None
+
     def _stream_writes(self):
-        """The writes that give the asynchronous output a magnetometer and an accelerometer, if needed."""
+        """The writes that give the asynchronous output a magnetometer and an accelerometer, if needed:
+        none where a binary output streams them (it is read as it is); ASCII VNYMR otherwise, with the
+        binary outputs paused first once the link has refused to carry both (error 12)."""
+        self.stream = "binary" if self._binary_source() is not None else "ascii"
+        if self.stream == "binary":
+            return []
         ador = self.saved[AsyncDataOutputType].ador
         rate = self.saved[AsyncDataOutputFrequency].rate
         actions = []
+        if getattr(self, "_binary_paused", False):
+            actions += [Write(self.saved[cls].off(), True) for cls in BINARY_OUTPUTS
+                        if cls in self.saved and self.saved[cls].rate()]
         if ador not in (8, 13, 14, 19):
             actions.append(Write(AsyncDataOutputType(14, self.saved[AsyncDataOutputType].port), True))
         if rate == 0:
             actions.append(Write(AsyncDataOutputFrequency(40, self.saved[AsyncDataOutputFrequency].port), True))
+        self._stream_changed = tuple(type(a.value) for a in actions)
         return actions
 
     def _check(self, now):
@@ -381,6 +411,8 @@ class Calibration:
         return Samples(mag, t, accel, gyro, units="G")
 
     def _stream_rate(self):
+        if getattr(self, "stream", "ascii") == "binary":
+            return self._binary_source().rate()
         rate = self.saved.get(AsyncDataOutputFrequency)
         return rate.rate if rate is not None and rate.rate else 40
 
@@ -632,8 +664,7 @@ class Calibration:
             raise Failure("verification_failed", "verification failed: " + " and ".join(words) +
                           "; is there steel nearby?")
         if not self.options.persist:
-            self._enter("done", now)
-            return Done(self.report())
+            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
         self._enter("persist", now)
         self.progress = max(self.progress, PROGRESS["persist"])
         if self.options.confirm:
@@ -646,17 +677,28 @@ class Calibration:
     def _confirmed(self, now, answer=None, **_):
         if answer in ("no", "n"):
             self.notes.append("not written to flash, as asked: the calibration lasts until the next reset")
-            self._enter("done", now)
-            return Done(self.report())
+            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
         return self._persist(now)
+
+    def _stream_restores(self):
+        """Writes that put back the ASCII and binary output settings the run changed to listen (the
+        ASCII ones first, so that the link never carries both), before WNV or the end."""
+        changed = getattr(self, "_stream_changed", ())
+        order = (AsyncDataOutputType, AsyncDataOutputFrequency) + BINARY_OUTPUTS
+        return [Write(self.saved[cls], True) for cls in order if cls in changed and cls in self.saved]
+
+    def _done(self, now):
+        self._enter("done", now)
+        return Done(self.report())
 
     def _persist(self, now):
         """WNV, once registers 23 and 44 still hold what was applied and verified (a reset in between
         would have reverted them, and WNV would then write the old values as if they were new)."""
-        return self._run([Read(MagCompensation), Read(MagCalControl)], self._still_applied, now)
+        return self._run(self._stream_restores() + [Read(MagCompensation), Read(MagCalControl)],
+                         self._still_applied, now)
 
     def _still_applied(self, now, replies):
-        reg23, reg44 = replies
+        reg23, reg44 = replies[-2:]
         if not same(reg23, self._applied_values[0]) or reg44 != self._applied_values[1]:
             raise Failure("device_reset", "the device reverted its registers after verification (did it reset?): "
                                           "nothing was written to flash", ProtocolError)

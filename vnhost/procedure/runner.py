@@ -150,6 +150,9 @@ class Runner:
         try:
             self._journal_before(action)
             if isinstance(action, Read):
+                from .backup import OPTIONAL
+                if action.cls in OPTIONAL:   # a register this model may lack: None, not a failure
+                    return {"reply": d.read_optional(action.cls)}
                 return {"reply": d.read_register(action.cls)}
             if isinstance(action, Write):
                 value = d.write_register(action.value, verify=action.verify)
@@ -256,7 +259,8 @@ class Runner:
         while clock.now() < deadline and self.signal is None:
             message = self.device.read_async(timeout=min(0.1, max(deadline - clock.now(), 0.0)))
             if message is not None:
-                messages.append(message)
+                if (message.kind == "BIN") == (self.machine.stream == "binary"):   # one stream, not two
+                    messages.append(message)
                 last = clock.now()
             elif clock.now() - last > gap and self.machine.phase != "rollback":
                 # the stream paused: a reset (about 1.5 s of silence, then flash values) or a hiccup
@@ -305,9 +309,10 @@ def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, jour
     failure they are written back with the procedure's rules. Returns (backup path, notes)."""
     import numpy as np
     from ..registers import HsiOutput, MagCalControl, MagCompensation
-    from .backup import BACKED_UP, backup_data, encode_registers, restore_registers
+    from .backup import BACKED_UP, OPTIONAL, backup_data, encode_registers, restore_registers
     info = device.info or device.identify()
-    saved = {cls: device.read_register(cls) for cls in BACKED_UP}
+    saved = {cls: device.read_optional(cls) if cls in OPTIONAL else device.read_register(cls) for cls in BACKED_UP}
+    saved = {cls: value for cls, value in saved.items() if value is not None}
     path = write_backup(backup_dir or default_backup_dir(), backup_data(info, saved, port))
     C = np.asarray(C, float)
     value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))

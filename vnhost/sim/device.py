@@ -94,6 +94,7 @@ class SimulatedVN100:
         if o["baud_mismatch"]:
             self.flash[5] = [o["baud_mismatch"]]
         self.regs = copy.deepcopy(self.flash)
+        self.binary.reloaded(0.0)
         self.host_baud = None         # the rate the host's port is set to, where the transport knows it
         self.received = []            # every command line accepted: (time, text), for tests
         self.closed = False           # close_at has passed: the transport should drop the port
@@ -124,6 +125,9 @@ class SimulatedVN100:
             47: list(_IDENTITY12),
             75: list(BINARY_FACTORY), 76: list(BINARY_FACTORY), 77: list(BINARY_FACTORY),
         }
+        flash[6] = [self.options["ascii_output"]]
+        if self.options["binary_output"]:
+            flash[75] = BinaryOutputs.parse(self.options["binary_output"].split(","))
         if self.options["calibrated"]:  # calibrated earlier: register 23 holds the solution of then
             C, B = self.truth.true_solution
             B = B - np.array(self.options["drift"])

@@ -148,6 +148,10 @@ OPTIONS = (
     Option("replug_seconds", _positive, 2.0, "with replug_at: how long the device stays unplugged"),
     Option("replug_power", _choice("kept", "lost"), "kept",
            "with replug_at: the device kept its power (registers as they were) or lost it (flash values)"),
+    Option("ascii_output", lambda t: _async_type(t), 14,
+           "register 6 at power-up: the ASCII output type (0 off, as drivers that use binary output leave it)"),
+    Option("binary_output", lambda t: _binary(t), None,
+           "register 75 at power-up as on the wire, AsyncMode,RateDivisor,group,fields (hex), e.g. 1,4,01,0539"),
     Option("baud_mismatch", _baud, None,
            "the device's true baud rate: bytes are garbled until the host sets it"),
     Option("number_format", _choice("profile", "fixed", "exp", "short"), "profile",
@@ -156,6 +160,23 @@ OPTIONS = (
     Option("error_format", _choice("profile", "dec", "hex"), "profile", "error codes in $VNERR"),
     Option("line_ending", _choice("crlf", "lf", "cr"), "crlf", "what ends each line sent"),
 )
+
+
+def _async_type(text):
+    from ..protocol import ASYNC_TYPES
+    value = int(text)
+    if value not in ASYNC_TYPES:
+        raise ValueError("one of " + ", ".join(str(k) for k in sorted(ASYNC_TYPES)))
+    return value
+
+
+def _binary(text):
+    if str(text).lower() in ("none", ""):
+        return None
+    from .binary_output import BinaryOutputs
+    if BinaryOutputs.parse(str(text).split(",")) is None:
+        raise ValueError("AsyncMode,RateDivisor,group,one field mask per group bit (hex), e.g. 1,4,01,0539")
+    return str(text)
 
 
 def _bounded(text, lo, hi):
