@@ -83,7 +83,8 @@ class TerminalUI:
             i = machine.info
             self._say("Connected: {} firmware {}, serial number {}.".format(i.model, i.firmware, i.serial_number))
         elif what == "phase check" and machine.backup_path:
-            self._say("Registers 23, 44, 47, 6, 7 and 30 backed up to {}.".format(machine.backup_path))
+            ids = [str(cls.id) for cls in machine.saved]
+            self._say("Registers {} and {} backed up to {}.".format(", ".join(ids[:-1]), ids[-1], machine.backup_path))
         elif what == "rotate":
             self._say(self.WORDS["rotate"])
         elif what == "coverage":
