@@ -128,3 +128,31 @@ def test_a_journal_that_cannot_be_written_stops_the_run_before_any_write(tmp_pat
     result = vnhost("calibrate", "--port", "vnsim://?speed=max", "--yes", "--state-dir", str(blocker / "state"),
                     "--backup-dir", str(tmp_path / "b"))
     assert result.returncode == 78 and "Traceback" not in result.stderr and "journal" in result.stderr
+
+
+def test_a_replugged_cable_under_a_stable_name_is_ridden_out_on_a_real_pty(tmp_path):
+    """The /dev/serial/by-id name of a USB adapter vanishes and comes back naming another tty: here a
+    symlink that first names one `vnhost sim` pty, then (the first simulator gone, as a device that
+    lost its power) another one with the same serial number. The run goes on within its grace."""
+    state = str(tmp_path / "state")
+    link = str(tmp_path / "usb-VectorNav-if00-port0")
+    first = SimProcess("--seed", "4")          # real time: a calibration on a pty must not run ahead
+    with first:
+        os.symlink(first.path, link)
+        proc = _start(["calibrate", "--port", link, "--yes", "--no-persist", "--json", "--replug-grace", "20",
+                       "--timeout", "20"], state)
+        _wait_for(proc, "phase collect")
+        time.sleep(0.5)
+        os.unlink(link)                                   # pulled
+        first.proc.send_signal(signal.SIGTERM)
+        first.proc.wait(timeout=10)
+    time.sleep(1.0)
+    with SimProcess("--seed", "4") as second:   # plugged in again, another pty
+        os.symlink(second.path, link)
+        out, err = proc.communicate(timeout=120)
+        after, _ = _info(link, state)
+    report = json.loads(out)
+    assert proc.returncode == 0, err
+    assert report["status"] == "passed" and "is back (serial number" in err
+    assert any("came back" in n for n in report["notes"]) and any("reset itself" in n for n in report["notes"])
+    assert after["mag_cal_control"]["hsi_output"] == 1     # the verified calibration is in place

@@ -205,8 +205,7 @@ class Calibration:
         if self.phase == "check":
             return self._check(now)
         self._forget_collection()
-        self._enter("prepare", now)
-        self.events.append(("prepare", "device reset"))
+        self.events.append((self.phase, "device reset"))
         actions = [Write(self.saved[MagCompensation], True)] + self._stream_writes()
         return self._run(actions, lambda now, _r: self._prepare(now), now)
 
