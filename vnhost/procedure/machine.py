@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import (ConfigError, DeviceError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError, RejectedError,
-                      VnhostError)
+from ..errors import (ConfigError, DeviceError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError,
+                      RejectedError, VnhostError)
 from ..registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
                          FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, ModelNumber, SerialNumber)
@@ -201,6 +201,7 @@ class Calibration:
                           "again{}".format(self.phase, now, " and collection started afresh"
                                            if self.phase in ("reset", "collect", "stop", "solve", "apply") else ""))
         if self.phase in ("identify", "backup") or not self.written:
+            self._forget_collection()
             return self.start(now)
         if self.phase == "check":
             return self._check(now)

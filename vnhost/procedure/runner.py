@@ -224,7 +224,7 @@ class Runner:
                 info = d.reopen(path)
                 break
             except VnhostError as again:
-                if d.clock.now() >= deadline:
+                if d.clock.now() >= deadline or self.signal is not None:   # Ctrl-C does not wait it out
                     log.error("%s did not come back within %.0f s: %s", path, self.replug_grace, again)
                     return False
                 d.clock.sleep(0.5)
@@ -234,6 +234,7 @@ class Runner:
             d.close()
             return False
         log.warning("%s is back (serial number %s)", path, info.serial_number)
+        d.async_messages.clear()
         m.notes.append("the port vanished and came back (the same serial number {})".format(info.serial_number))
         return True
 
