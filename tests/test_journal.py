@@ -156,3 +156,16 @@ def test_a_replugged_cable_under_a_stable_name_is_ridden_out_on_a_real_pty(tmp_p
     assert report["status"] == "passed" and "is back (serial number" in err
     assert any("came back" in n for n in report["notes"]) and any("reset itself" in n for n in report["notes"])
     assert after["mag_cal_control"]["hsi_output"] == 1     # the verified calibration is in place
+
+
+def test_a_journal_of_an_in_process_simulator_is_dropped_not_applied_elsewhere(tmp_path):
+    state = str(tmp_path)
+    device = Device.open("vnsim://?speed=max")
+    Journal(state).begin("calibrate", device.info, "vnsim://?speed=max",
+                         {MagCompensation: MagCompensation(((2.0, 0, 0), (0, 2.0, 0), (0, 0, 2.0)), (0.5, 0, 0))},
+                         device.generation)
+    _dead_entry(state)
+    assert recover(device, state, "vnsim://?speed=max") == []          # a new simulator: nothing of it
+    assert recover(device, state, "/dev/ttyUSB0") == []                # its simulator ended with it: dropped
+    assert os.listdir(os.path.join(state, "journal")) == []
+    assert device.read_register(MagCompensation) == MagCompensation()

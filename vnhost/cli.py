@@ -145,7 +145,7 @@ def _open(port, baud, state_dir=None):
     from .procedure.journal import recover
     device = Device.open(port, baud=baud)
     try:
-        for line in recover(device, state_dir):
+        for line in recover(device, state_dir, port):
             log.warning("%s", line)
     except BaseException:
         device.close()
@@ -681,19 +681,20 @@ def recover(port, baud, state_dir):
 
     Every command that opens a device does this first; the systemd units run it on its own before
     their work. Exit 0 also when there was nothing to do."""
-    from .procedure.journal import Journal, finish
+    from .procedure.journal import Journal, in_process, recover as complete
     ports = [port] if port else []
     if not port:
         for entry in Journal(state_dir).unfinished():
-            if entry.data.get("port") and entry.data["port"] not in ports:
+            if in_process(entry.data.get("port")):
+                entry.clear()        # its simulator ended with the process that wrote it
+            elif entry.data.get("port") and entry.data["port"] not in ports:
                 ports.append(entry.data["port"])
     from .device import Device
     done = 0
     for p in ports:
         with Device.open(p, baud=baud) as device:
-            for entry in Journal(state_dir).unfinished(device.info.serial_number):
-                for line in finish(device, entry):
-                    click.echo(line)
+            for line in complete(device, state_dir, p):
+                click.echo(line)
                 done += 1
     if not done:
         click.echo("nothing to recover: no unfinished journal{}".format(" for " + port if port else ""))

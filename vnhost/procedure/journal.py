@@ -192,10 +192,23 @@ def finish(device, entry):
     return lines
 
 
-def recover(device, state=None):
-    """Complete the unfinished entries of dead processes for this device's serial number."""
+def in_process(port):
+    """A ``vnsim://`` port: a simulator inside the process, which ends with it."""
+    return str(port or "").startswith("vnsim:")
+
+
+def recover(device, state=None, port=None):
+    """Complete the unfinished entries of dead processes for this device's serial number.
+
+    ``port`` is what the device was opened as: a new in-process simulator holds nothing an earlier
+    process left, and an entry written for one is dropped, since its device ended with it."""
+    if in_process(port):
+        return []
     info = device.info or device.identify()
     lines = []
     for entry in Journal(state).unfinished(info.serial_number):
+        if port is not None and in_process(entry.data.get("port")):
+            entry.clear()
+            continue
         lines += finish(device, entry)
     return lines

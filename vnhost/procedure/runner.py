@@ -277,9 +277,10 @@ class Runner:
         return {"samples": messages, "answer": answer}
 
 
-def calibrate(device, options=None, backup_dir=None, ui=None, port=None):
-    """Run the whole procedure on an open ``Device`` and return the report (a dict)."""
-    return Runner(device, options, backup_dir, ui, port).run()
+def calibrate(device, options=None, backup_dir=None, ui=None, port=None, journal=None):
+    """Run the whole procedure on an open ``Device`` and return the report (a dict). With ``journal``
+    (``journal.Journal(state_dir)``) a later process can complete the rollback if this one dies."""
+    return Runner(device, options, backup_dir, ui, port, journal=journal).run()
 
 
 def restore_backup(device, path, force=False, journal=None, port=None):
