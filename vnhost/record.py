@@ -49,8 +49,9 @@ class RawOutput:
             self.entry = self.journal.begin("record", info, self.port, self.saved, generation,
                                             intent=["HSIMode off", "register 23 identity", "HSIOutput register 23 only",
                                                     "asynchronous output with the magnetometer"])
+        self.raw = (reg44.replace(generation, mode=HsiMode.OFF, output=HsiOutput.REGISTER_23), MagCompensation())
         try:
-            wanted = reg44.replace(generation, mode=HsiMode.OFF, output=HsiOutput.REGISTER_23)
+            wanted = self.raw[0]
             if wanted != reg44:   # first: the estimator must never see register 23 at identity
                 d.write_register(wanted)
             if reg23 != MagCompensation():
@@ -63,6 +64,16 @@ class RawOutput:
             self.restore()
             raise
         return self
+
+    def check_still_raw(self):
+        """Raise when registers 44 and 23 no longer hold what the recording set (the device reset
+        during it, so some samples carry its flash compensation): the samples are not all raw."""
+        from .errors import ProtocolError
+        from .procedure.backup import same
+        for value in self.raw:
+            if not same(self.device.read_register(type(value)), value):
+                raise ProtocolError("register {} changed during the recording (did the device reset?): the "
+                                    "samples are not all raw; nothing was kept".format(type(value).id))
 
     def restore(self):
         """Write back whatever differs from the backup; every register is tried even if one fails."""
@@ -117,6 +128,7 @@ def record(device, seconds, progress=None, journal=None, port=None):
     from .solver.data import Samples
     with RawOutput(device, journal, port) as raw:
         t, mag, accel, gyro = collect(device, seconds, progress)
+        raw.check_still_raw()
         reg23, reg44 = raw.saved[MagCompensation], raw.saved[MagCalControl]
     info = device.info
     header = {
