@@ -26,7 +26,7 @@ import tempfile
 import numpy as np
 
 from vnhost.device import Device
-from vnhost.errors import NoResponseError, VnhostError
+from vnhost.errors import VnhostError
 from vnhost.procedure.journal import Journal, recover
 from vnhost.procedure.machine import Options
 from vnhost.procedure.runner import Quiet, Runner, apply_solution, restore_backup

@@ -19,7 +19,7 @@ from vnhost.device import Device
 from vnhost.procedure.machine import Options
 from vnhost.procedure.runner import Runner
 from vnhost.protocol import crc16
-from vnhost.registers import AsyncDataOutputType, BinaryOutput1
+from vnhost.registers import BinaryOutput1
 
 # VectorNav's field sizes (vnproglib's BinaryPacketGroupLengths), common and IMU groups, written out
 # again here so that the test does not check vnhost against itself.

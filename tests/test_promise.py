@@ -4,7 +4,6 @@ backup folder cannot be written, and dry runs (nothing written, ``passed`` only 
 
 import json
 import os
-import tempfile
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from test_cli import vnhost
 from faultmatrix import output_map, same_output
 
 from vnhost.device import Device
-from vnhost.errors import ConfigError, NoResponseError
+from vnhost.errors import NoResponseError
 from vnhost.procedure.journal import Journal
 from vnhost.procedure.machine import Options
 from vnhost.procedure.runner import Runner, apply_solution
