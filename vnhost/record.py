@@ -2,17 +2,21 @@
 
 For the recording, register 23 is set to identity and HSIOutput to "register 23 only", so that the
 samples are the field as the sensor reports it with no user compensation and no on-board solution;
-the asynchronous output is set to a type that carries the magnetometer and the accelerometer if it
-does not already. Everything touched is backed up first and written back afterwards, on failure
-and on Ctrl-C or SIGTERM too, each verified by read-back.
+the on-board estimator is stopped (HSIMode off) meanwhile, since it would otherwise go on learning
+from a field that register 23 no longer compensates and register 47 would no longer fit the
+register 23 put back. The asynchronous output is set to a type that carries the magnetometer and
+the accelerometer if it does not already. Everything touched (and register 47) is backed up first,
+the intent journaled (``procedure.journal``), and written back afterwards with the procedure's own
+rules (register 47 folded into 23 should it have changed all the same), on failure and on Ctrl-C or
+SIGTERM too, each verified by read-back.
 """
 
 import logging
 
 import numpy as np
 
-from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, HsiOutput, MagCalControl,
-                        MagCompensation)
+from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput,
+                        MagCalControl, MagCompensation)
 
 log = logging.getLogger(__name__)
 
@@ -26,24 +30,32 @@ RECORD_RATE = 40
 class RawOutput:
     """Context manager: the device outputs the raw field while inside; restored on the way out."""
 
-    def __init__(self, device):
+    def __init__(self, device, journal=None, port=None):
         self.device = device
-        self.saved = []
+        self.journal = journal
+        self.port = port
+        self.saved = {}
+        self.entry = None
 
     def __enter__(self):
         d = self.device
-        generation = d.generation or d.identify().generation
-        reg23 = d.read_register(MagCompensation)
-        reg44 = d.read_register(MagCalControl)
-        ador = d.read_register(AsyncDataOutputType)
-        rate = d.read_register(AsyncDataOutputFrequency)
-        self.saved = [reg23, reg44, ador, rate]
+        info = d.info or d.identify()
+        generation = d.generation
+        self.saved = {cls: d.read_register(cls) for cls in (MagCompensation, MagCalControl, AsyncDataOutputType,
+                                                            AsyncDataOutputFrequency, CalculatedMagCal)}
+        reg23, reg44 = self.saved[MagCompensation], self.saved[MagCalControl]
+        ador, rate = self.saved[AsyncDataOutputType], self.saved[AsyncDataOutputFrequency]
+        if self.journal is not None:
+            self.entry = self.journal.begin("record", info, self.port, self.saved, generation,
+                                            intent=["HSIMode off", "register 23 identity", "HSIOutput register 23 only",
+                                                    "asynchronous output with the magnetometer"])
+        self.raw = (reg44.replace(generation, mode=HsiMode.OFF, output=HsiOutput.REGISTER_23), MagCompensation())
         try:
+            wanted = self.raw[0]
+            if wanted != reg44:   # first: the estimator must never see register 23 at identity
+                d.write_register(wanted)
             if reg23 != MagCompensation():
                 d.write_register(MagCompensation())
-            wanted = reg44.replace(generation, output=HsiOutput.REGISTER_23)
-            if wanted != reg44:
-                d.write_register(wanted)
             if ador.ador not in WITH_MAG_AND_ACCEL:
                 d.write_register(AsyncDataOutputType(RECORD_TYPE, ador.port))
             if rate.rate == 0:
@@ -53,27 +65,36 @@ class RawOutput:
             raise
         return self
 
+    def check_still_raw(self):
+        """Raise when registers 44 and 23 no longer hold what the recording set (the device reset
+        during it, so some samples carry its flash compensation): the samples are not all raw."""
+        from .errors import ProtocolError
+        from .procedure.backup import same
+        for value in self.raw:
+            if not same(self.device.read_register(type(value)), value):
+                raise ProtocolError("register {} changed during the recording (did the device reset?): the "
+                                    "samples are not all raw; nothing was kept".format(type(value).id))
+
     def restore(self):
         """Write back whatever differs from the backup; every register is tried even if one fails."""
-        first_error = None
-        for value in self.saved:
-            try:
-                if self.device.read_register(type(value)) != value:
-                    self.device.write_register(value)
-                    log.info("restored register %d", type(value).id)
-            except Exception as exc:  # keep restoring the others
-                first_error = first_error or exc
-        if first_error is not None:
-            raise first_error
+        from .procedure.backup import restore_registers
+        done, note = restore_registers(self.device, self.saved, self.device.generation)
+        for reg in done:
+            log.info("restored register %d", reg)
+        if note:
+            log.warning("%s", note)
+        if self.entry is not None:
+            self.entry.clear()
 
     def __exit__(self, *exc):
         self.restore()
 
 
-def collect(device, seconds, progress=None):
+def collect(device, seconds, progress=None, binary_rate=None):
     """Read asynchronous messages for ``seconds`` of the device's clock: (t, mag, accel, gyro) arrays.
 
-    ``progress(elapsed, mags)`` is called now and then."""
+    The ASCII output's messages, or with ``binary_rate`` (Hz) the binary output's: one stream, never
+    both mixed. ``progress(elapsed, mags)`` is called now and then."""
     from .errors import NoResponseError
     clock = device.clock
     device.async_messages.clear()
@@ -85,7 +106,7 @@ def collect(device, seconds, progress=None):
         if message is None:
             raise NoResponseError("the device stopped sending asynchronous output")
         values = message.values
-        if "mag" not in values:
+        if "mag" not in values or (message.kind == "BIN") != bool(binary_rate):
             continue
         t.append(message.time - start)
         mag.append(values["mag"])
@@ -95,19 +116,20 @@ def collect(device, seconds, progress=None):
             last_report = clock.now()
             progress(clock.now() - start, mag)
     from .solver.data import regular_times
-    t = list(regular_times(t, device.read_register(AsyncDataOutputFrequency).rate or None))
+    t = list(regular_times(t, binary_rate or device.read_register(AsyncDataOutputFrequency).rate or None))
     accel = np.array(accel, float) if accel else np.zeros((0, 3))
     gyro = np.array(gyro, float) if gyro else np.zeros((0, 3))
     return (np.array(t, float), np.array(mag, float).reshape(-1, 3),
             accel if np.all(np.isfinite(accel)) else None, gyro if np.all(np.isfinite(gyro)) else None)
 
 
-def record(device, seconds, progress=None):
+def record(device, seconds, progress=None, journal=None, port=None):
     """Samples of the raw field for ``seconds``, and the header lines that say how they were taken."""
     from .solver.data import Samples
-    with RawOutput(device) as raw:
+    with RawOutput(device, journal, port) as raw:
         t, mag, accel, gyro = collect(device, seconds, progress)
-        reg23, reg44 = raw.saved[0], raw.saved[1]
+        raw.check_still_raw()
+        reg23, reg44 = raw.saved[MagCompensation], raw.saved[MagCalControl]
     info = device.info
     header = {
         "model": info.model, "firmware": info.firmware, "serial_number": info.serial_number,

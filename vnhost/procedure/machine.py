@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import (ConfigError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError, RejectedError,
-                      VnhostError)
-from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+from ..errors import (ConfigError, DeviceError, NoDeviceError, NotEnoughDataError, PortError, ProtocolError,
+                      RejectedError, VnhostError)
+from ..registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
                          FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, ModelNumber, SerialNumber)
 from ..geometry import compose, rotation_vector_of
@@ -61,6 +61,7 @@ DEFAULT_MAX_DIP_SPREAD_DEG = 0.5
 DEFAULT_TIMEOUT_S = 120.0
 STILL_RATE = 0.2              # rad/s: held still enough for WNV
 STILL_WAIT_SECONDS = 5.0
+MAX_RESETS = 3                # spontaneous resets ridden out in one run before it fails
 
 PHASES = ("identify", "backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply",
           "verify", "persist", "rollback", "done")
@@ -148,6 +149,7 @@ class Calibration:
         self._still_since = None
         self._abort_requested = None
         self.events = []              # (phase, text) for a front end to show
+        self.stream = "ascii"         # which output is listened to: "ascii", or "binary" (registers 75-77)
 
     # ---- the one transition function ---------------------------------------------------------
 
@@ -163,11 +165,15 @@ class Calibration:
         self.events.append((phase, "phase " + phase))
 
     def _passed(self):
-        return self.failure is None and (self.applied or self.options.dry_run) and self._abort_requested is None
+        dry_run_verified = self.options.dry_run and bool(self.verification and self.verification.get("passed"))
+        return self.failure is None and (self.applied or dry_run_verified) and self._abort_requested is None
 
     # ---- public API --------------------------------------------------------------------------
 
     def start(self, now):
+        if self.options.dry_run and self.options.source == "onboard":
+            raise ConfigError("--dry-run takes the host fit: a dry run resets nothing on board, so there is no "
+                              "on-board solution of its own to take (--source auto or host)")
         self._enter("identify", now)
         return self._run([Read(ModelNumber), Read(FirmwareVersion), Read(SerialNumber)], self._identified, now)
 
@@ -182,11 +188,56 @@ class Calibration:
             self.failure = Failure(reason, message, kind or Interrupted)
         return self._fail_now(now)
 
+    def device_reset(self, now):
+        """The runner saw the device reset on its own (it fell silent, then its registers read back
+        their flash values). Before anything was written: start again. Before the solution is
+        applied: write back what the reset undid (register 23 as found, the asynchronous output,
+        HSIOutput, the estimator's reset) and collect afresh. After it: fail and roll back, since
+        what was verified is no longer what the device holds. Returns the next action."""
+        self.resets = getattr(self, "resets", 0) + 1
+        self._queue, self._in_run, self._after = [], False, None
+        if self.phase in ("rollback", "done"):
+            return None
+        solution_sent = self.phase == "apply" and bool(getattr(self, "_replies", None))
+        if self.resets > MAX_RESETS or solution_sent or self.phase in ("verify", "persist"):
+            return self._fail(now, Failure("device_reset", "the device reset itself during {} (after the solution "
+                                                           "was applied nothing it verified can be trusted): rolled "
+                                                           "back, nothing written to flash".format(self.phase)
+                                           if self.resets <= MAX_RESETS else
+                                           "the device reset itself {} times during the run".format(self.resets),
+                                           ProtocolError))
+        self.notes.append("the device reset itself during {} (t = {:.1f} s); what the reset undid was written "
+                          "again{}".format(self.phase, now, " and collection started afresh"
+                                           if self.phase in ("reset", "collect", "stop", "solve", "apply") else ""))
+        if self.phase in ("identify", "backup") or not self.written:
+            self._forget_collection()
+            return self.start(now)
+        if self.phase == "check":
+            return self._check(now)
+        self._forget_collection()
+        self.events.append((self.phase, "device reset"))
+        actions = [Write(self.saved[MagCompensation], True)] + self._stream_writes()
+        return self._run(actions, lambda now, _r: self._prepare(now), now)
+
+    def _forget_collection(self):
+        self.samples, self.reg47_history = [], []
+        self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
+        self.predicted, self.host, self._host_first, self._last_fit = math.inf, None, False, -math.inf
+
     def step(self, now, reply=None, samples=None, answer=None):
         if self.phase == "done":
             return Done(self.report())
         if isinstance(reply, BaseException) and not isinstance(reply, VnhostError):
             raise reply
+        if isinstance(reply, DeviceError) and reply.code == 12 and self.phase == "check" and \
+                not getattr(self, "_binary_paused", False) and any(
+                    self.saved.get(cls) is not None and self.saved[cls].rate() for cls in BINARY_OUTPUTS):
+            # the link cannot carry the ASCII output beside the binary outputs: pause those, then retry
+            self._binary_paused = True
+            self.notes.append("the binary outputs were paused during the run: the link could not carry the "
+                              "ASCII output beside them (error 12); they are restored after")
+            self._queue, self._in_run, self._after = [], False, None
+            return self._check(now)
         if isinstance(reply, VnhostError) and self.phase != "rollback":
             return self._device_failed(now, reply)
         if self._in_run:
@@ -237,7 +288,7 @@ class Calibration:
         return self._run([Read(cls) for cls in BACKED_UP], self._backed_up, now)
 
     def _backed_up(self, now, replies):
-        self.saved = dict(zip(BACKED_UP, replies))
+        self.saved = {cls: value for cls, value in zip(BACKED_UP, replies) if value is not None}
         if self.options.dry_run:
             return self._check(now)
         return self._wait(SaveBackup(backup_data(self.info, self.saved, self.port)), self._backup_saved)
@@ -246,15 +297,41 @@ class Calibration:
         self.backup_path = reply
         return self._check(now)
 
-    def _check(self, now):
-        self._enter("check", now)
+    def _binary_source(self):
+        """The binary output (registers 75-77) that streams the magnetometer and the accelerometer,
+        when the ASCII output does not (a device another program set up), else None."""
+        from ..binary import carries
+        if self.saved[AsyncDataOutputType].ador in (8, 13, 14, 19) and self.saved[AsyncDataOutputFrequency].rate:
+            return None
+        for cls in BINARY_OUTPUTS:
+            if cls in self.saved and carries(self.saved[cls], "mag", "accel"):
+                return self.saved[cls]
+        return None
+
+    def _stream_writes(self):
+        """The writes that give the asynchronous output a magnetometer and an accelerometer, if needed:
+        none where a binary output streams them (it is read as it is); ASCII VNYMR otherwise, with the
+        binary outputs paused first once the link has refused to carry both (error 12)."""
+        self.stream = "binary" if self._binary_source() is not None else "ascii"
+        if self.stream == "binary":
+            return []
         ador = self.saved[AsyncDataOutputType].ador
         rate = self.saved[AsyncDataOutputFrequency].rate
         actions = []
+        if getattr(self, "_binary_paused", False):
+            actions += [Write(self.saved[cls].off(), True) for cls in BINARY_OUTPUTS
+                        if cls in self.saved and self.saved[cls].rate()]
         if ador not in (8, 13, 14, 19):
             actions.append(Write(AsyncDataOutputType(14, self.saved[AsyncDataOutputType].port), True))
         if rate == 0:
             actions.append(Write(AsyncDataOutputFrequency(40, self.saved[AsyncDataOutputFrequency].port), True))
+        self._stream_changed = tuple(type(a.value) for a in actions)
+        return actions
+
+    def _check(self, now):
+        self._enter("check", now)
+        ador = self.saved[AsyncDataOutputType].ador
+        actions = self._stream_writes()
         if actions and self.options.dry_run:
             raise Failure("no_stream", "the asynchronous output carries no magnetometer and accelerometer "
                                        "(register 6 = {}); a dry run changes nothing".format(ador))
@@ -343,6 +420,8 @@ class Calibration:
         return Samples(mag, t, accel, gyro, units="G")
 
     def _stream_rate(self):
+        if getattr(self, "stream", "ascii") == "binary":
+            return self._binary_source().rate()
         rate = self.saved.get(AsyncDataOutputFrequency)
         return rate.rate if rate is not None and rate.rate else 40
 
@@ -483,10 +562,7 @@ class Calibration:
         if best.predicted > self.options.max_predicted:
             raise Failure("heading_uncertain", self._uncertain(best), NotEnoughDataError)
         if self.options.dry_run:
-            self.verification = self._metrics(raw_data, *self.solution)
-            self.verification["predicted"] = True
-            self._enter("done", now)
-            return Done(self.report())
+            return self._dry_run_done(now, raw_data)
         return self._apply(now)
 
     def _candidates(self, raw_data):
@@ -551,6 +627,24 @@ class Calibration:
                 "nothing was applied; turn the device through more attitudes, holding it still for a second at "
                 "six or more of them".format(best.source, best.predicted, self.options.max_predicted,
                                              "; " + "; ".join(why) if why else ""))
+
+    def _dry_run_done(self, now, raw_data):
+        """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
+        self.verification = self._metrics(raw_data, *self.solution)
+        self.verification["predicted"] = True
+        v = self.verification
+        if not v["passed"]:
+            why = ""
+            if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
+                why = ("; the output carried the on-board solution as it kept changing (HSIOutput use on-board), "
+                       "so the raw field could not be recovered well enough: calibrate without --dry-run")
+            raise Failure("verification_failed", "dry run: the solution fails verification on the data collected: "
+                          "norm half-range {:.2f} % (limit {} %), dip spread {} (limit {} deg), {:.0f} % of the "
+                          "sphere{}".format(v["norm_half_range_pct"], self.options.max_norm_variation,
+                                            "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"],
+                                            self.options.max_dip_spread, v["grid_filled_pct"], why))
+        self._enter("done", now)
+        return Done(self.report())
 
     def _raw_samples(self, data, quiet=False):
         """Samples of the field after register 23 taken back to the raw field."""
@@ -665,8 +759,7 @@ class Calibration:
         if not v["passed"]:
             raise Failure("verification_failed", "verification failed: " + "; ".join(self._verification_words(v)))
         if not self.options.persist:
-            self._enter("done", now)
-            return Done(self.report())
+            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
         self._enter("persist", now)
         self.progress = max(self.progress, PROGRESS["persist"])
         if self.options.confirm:
@@ -694,17 +787,28 @@ class Calibration:
     def _confirmed(self, now, answer=None, **_):
         if answer in ("no", "n"):
             self.notes.append("not written to flash, as asked: the calibration lasts until the next reset")
-            self._enter("done", now)
-            return Done(self.report())
+            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
         return self._persist(now)
+
+    def _stream_restores(self):
+        """Writes that put back the ASCII and binary output settings the run changed to listen (the
+        ASCII ones first, so that the link never carries both), before WNV or the end."""
+        changed = getattr(self, "_stream_changed", ())
+        order = (AsyncDataOutputType, AsyncDataOutputFrequency) + BINARY_OUTPUTS
+        return [Write(self.saved[cls], True) for cls in order if cls in changed and cls in self.saved]
+
+    def _done(self, now):
+        self._enter("done", now)
+        return Done(self.report())
 
     def _persist(self, now):
         """WNV, once registers 23 and 44 still hold what was applied and verified (a reset in between
         would have reverted them, and WNV would then write the old values as if they were new)."""
-        return self._run([Read(MagCompensation), Read(MagCalControl)], self._still_applied, now)
+        return self._run(self._stream_restores() + [Read(MagCompensation), Read(MagCalControl)],
+                         self._still_applied, now)
 
     def _still_applied(self, now, replies):
-        reg23, reg44 = replies
+        reg23, reg44 = replies[-2:]
         if not same(reg23, self._applied_values[0]) or reg44 != self._applied_values[1]:
             raise Failure("device_reset", "the device reverted its registers after verification (did it reset?): "
                                           "nothing was written to flash", ProtocolError)

@@ -15,16 +15,25 @@ import logging
 import os
 import signal
 
-from ..errors import ConfigError, VnhostError
-from .backup import write_backup
+from ..errors import ConfigError, NoResponseError, PortError, VnhostError
+from .backup import same, write_backup
 from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
 
 log = logging.getLogger(__name__)
 
+#: Seconds (of the device's clock) a device that fell silent has to answer again: a reset takes 1.25-2.5 s.
+REBOOT_GRACE = 6.0
+#: Default seconds to keep trying to reopen a port that vanished (a re-plugged USB adapter).
+REPLUG_GRACE = 30.0
+#: Attempts at one operation across resets and re-plugs before its error is the machine's to judge.
+ATTEMPTS = 3
+_RESET = object()   # _do's answer when the device reset itself: the machine re-plans
 
-def default_backup_dir():
-    from ..history import default_state_dir
-    return os.path.join(default_state_dir(), "backups")
+
+def default_backup_dir(state=None):
+    """STATE_DIR/backups, the state directory honouring VNHOST_STATE_DIR."""
+    from .journal import state_dir
+    return os.path.join(state_dir(state), "backups")
 
 
 class Quiet:
@@ -41,11 +50,17 @@ class Quiet:
 
 
 class Runner:
-    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None):
+    def __init__(self, device, options=None, backup_dir=None, ui=None, port=None, journal=None,
+                 replug_grace=REPLUG_GRACE):
         self.device = device
+        self.replug_grace = replug_grace
+        self._written = {}            # register class -> the value last written and read back
         self.machine = Calibration(options or Options(), port=port)
         self.backup_dir = backup_dir or default_backup_dir()
         self.ui = ui or Quiet()
+        self.port = port
+        self.journal = journal        # a journal.Journal: the intent is recorded before the first write
+        self.entry = None
         self.signal = None
         self._seen_events = 0
         self._wake = None
@@ -104,8 +119,16 @@ class Runner:
             kwargs = self._do(action)
             if isinstance(action, Prompt) and self.signal is not None and not aborted:
                 continue  # the prompt was cut short: roll back rather than take its answer
+            if kwargs is _RESET:
+                replacement = m.device_reset(self._now())
+                if replacement is not None:
+                    self._written = {}
+                    action = replacement
+                    continue
+                kwargs = {"reply": NoResponseError("the device reset itself")}
             action = m.step(self._now(), **kwargs)
         self._events()
+        self._journal_done(action.report)
         return action.report
 
     def _events(self):
@@ -115,17 +138,51 @@ class Runner:
             self._seen_events += 1
             self.ui.event(self.machine, phase, what)
 
-    def _do(self, action):
+    # ---- the journal ---------------------------------------------------------------------------
+
+    def _journal_before(self, action):
+        m = self.machine
+        if self.journal is None:
+            return
+        if self.entry is None and isinstance(action, (Write, Persist)) and m.phase != "rollback":
+            self.entry = self.journal.begin(
+                "calibrate", m.info, self.port, m.saved, m.generation, m.backup_path,
+                intent=["asynchronous output with the magnetometer if it has none", "HSIOutput register 23 only",
+                        "HSIMode reset then run (register 47 cleared)", "the solution to register 23, HSIMode off",
+                        "WNV after verification"])
+        if isinstance(action, Persist) and self.entry is not None:
+            from .backup import encode_registers
+            value, control = m._applied_values
+            self.entry.update(phase="persist", applied=encode_registers({type(value): value,
+                                                                         type(control): control}))
+
+    def _journal_done(self, report):
+        if self.entry is None:
+            return
+        if report["status"] == "passed" or report["restored"] or not self.machine.written:
+            self.entry.clear()
+        else:
+            log.warning("the device could not be put back; the next vnhost command on it (or `vnhost recover`) "
+                        "completes the rollback from %s", self.entry.path)
+
+    def _do(self, action, attempt=1):
         d = self.device
         try:
+            self._journal_before(action)
             if isinstance(action, Read):
+                from .backup import OPTIONAL
+                if action.cls in OPTIONAL:   # a register this model may lack: None, not a failure
+                    return {"reply": d.read_optional(action.cls)}
                 return {"reply": d.read_register(action.cls)}
             if isinstance(action, Write):
                 value = d.write_register(action.value, verify=action.verify)
                 d.async_messages.clear()  # what came before the write is of the old output
+                self._written[type(value)] = value
                 return {"reply": value}
             if isinstance(action, Persist):
                 d.write_settings()
+                if self.entry is not None:
+                    self.entry.update(persisted=True)
                 return {"reply": True}
             if isinstance(action, SaveBackup):
                 try:
@@ -136,86 +193,183 @@ class Runner:
                 return self._listen(action.seconds)
             if isinstance(action, Prompt):
                 return {"answer": self.ui.prompt(action.key, action.text)}
+        except (NoResponseError, PortError) as exc:
+            seen = self._ride_out(exc) if attempt < ATTEMPTS and not isinstance(action, (SaveBackup, Prompt)) else None
+            if seen == "reset":
+                return _RESET
+            if seen == "back":
+                return self._do(action, attempt + 1)
+            return {"reply": exc}
         except VnhostError as exc:
             return {"reply": exc}
         raise TypeError("unknown action {!r}".format(action))
 
+    # ---- resets and re-plugs ------------------------------------------------------------------
+
+    def _ride_out(self, exc):
+        """After a silence or a vanished port: "reset" when the device is back with its registers
+        reverted (a reset, or a re-plug that cut its power), "back" when it is back as it was, None
+        when it did not come back (or another device did)."""
+        try:
+            if isinstance(exc, PortError):
+                if not self._replugged(exc):
+                    return None
+            elif not self._answers_again():
+                return None
+            return "reset" if self._reverted() else "back"
+        except VnhostError as again:
+            log.debug("the device did not come back: %s", again)
+            return None
+
+    def _answers_again(self):
+        d = self.device
+        deadline = d.clock.now() + REBOOT_GRACE
+        while True:
+            try:
+                d.transact("RRG", [1], retries=0)
+                return True
+            except NoResponseError:
+                if d.clock.now() >= deadline:
+                    return False
+
+    def _replugged(self, exc):
+        d, m = self.device, self.machine
+        path = self.port or d.url
+        if not path or self.replug_grace <= 0 or m.info is None:
+            return False
+        log.warning("the port failed (%s); trying to open %s again for %.0f s", exc, path, self.replug_grace)
+        deadline = d.clock.now() + self.replug_grace
+        while True:
+            try:
+                info = d.reopen(path)
+                break
+            except VnhostError as again:
+                if d.clock.now() >= deadline or self.signal is not None:   # Ctrl-C does not wait it out
+                    log.error("%s did not come back within %.0f s: %s", path, self.replug_grace, again)
+                    return False
+                d.clock.sleep(0.5)
+        if info.serial_number != m.info.serial_number:
+            log.error("a different device (serial number %s, not %s) came back on %s: not touching it",
+                      info.serial_number, m.info.serial_number, path)
+            d.close()
+            return False
+        log.warning("%s is back (serial number %s)", path, info.serial_number)
+        d.async_messages.clear()
+        m.notes.append("the port vanished and came back (the same serial number {})".format(info.serial_number))
+        return True
+
+    def _reverted(self):
+        """A register written in this run no longer reads back what was written."""
+        from ..registers import MagCalControl
+        for cls, value in self._written.items():
+            if cls is MagCalControl and value.hsi_mode == 2:
+                continue
+            if not same(self.device.read_register(cls), value):
+                log.warning("register %d no longer holds what was written: the device reset", cls.id)
+                return True
+        return False
+
+
+
     def _listen(self, seconds):
         clock = self.device.clock
         deadline = clock.now() + seconds
+        gap = max(1.0, 3.0 / self.machine._stream_rate())
         messages, answer = [], None
+        last = clock.now()
         while clock.now() < deadline and self.signal is None:
             message = self.device.read_async(timeout=min(0.1, max(deadline - clock.now(), 0.0)))
             if message is not None:
-                messages.append(message)
+                if (message.kind == "BIN") == (self.machine.stream == "binary"):   # one stream, not two
+                    messages.append(message)
+                last = clock.now()
+            elif clock.now() - last > gap and self.machine.phase != "rollback":
+                # the stream paused: a reset (about 1.5 s of silence, then flash values) or a hiccup
+                seen = self._ride_out(NoResponseError("the stream stopped"))
+                if seen == "reset":
+                    return _RESET
+                if seen is None:
+                    break
+                last = clock.now()
             if self.ui.enter_pressed():
                 answer = "enter"
                 break
         return {"samples": messages, "answer": answer}
 
 
-def calibrate(device, options=None, backup_dir=None, ui=None, port=None):
-    """Run the whole procedure on an open ``Device`` and return the report (a dict)."""
-    return Runner(device, options, backup_dir, ui, port).run()
+def calibrate(device, options=None, backup_dir=None, ui=None, port=None, journal=None):
+    """Run the whole procedure on an open ``Device`` and return the report (a dict). With ``journal``
+    (``journal.Journal(state_dir)``) a later process can complete the rollback if this one dies."""
+    return Runner(device, options, backup_dir, ui, port, journal=journal).run()
 
 
-def restore_backup(device, path, force=False):
+def restore_backup(device, path, force=False, journal=None, port=None):
     """Write a backup file's registers back (or their folded equivalent). Idempotent: registers that
     already hold the backed-up value are left alone. Returns a list of what was done."""
-    from ..registers import CalculatedMagCal, MagCalControl
-    from .backup import read_backup, restore_plan, same
+    from ..registers import MagCalControl
+    from .backup import read_backup, restore_registers
     saved, data = read_backup(path)
     info = device.info or device.identify()
     if data.get("serial_number") not in (None, info.serial_number) and not force:
         raise ConfigError("{} is a backup of serial number {}, this device is {} (--force to restore anyway)"
                           .format(path, data.get("serial_number"), info.serial_number))
-    plan, note = restore_plan(saved, device.generation, device.read_register(CalculatedMagCal))
-    done = []
-    for value in plan:
-        if not same(device.read_register(type(value)), value):
-            device.write_register(value)
-            done.append("register {} restored".format(type(value).id))
+    entry = None
+    if journal is not None:   # killed half way, the next vnhost finishes this restore
+        entry = journal.begin("restore", info, port, saved, device.generation, path,
+                              intent=["write back the registers of " + path])
+    done, note = restore_registers(device, saved, device.generation)
+    if entry is not None:
+        entry.clear()
     folded = None
     if note:
-        backed = saved[MagCalControl]
         folded = ("the backup's output used the on-board solution (register 44 HSIOutput {}), and register 47, "
                   "read-only, no longer holds the backed-up one: so the device holds it folded into register 23, "
-                  "with HSIOutput {} (register 23 only), which gives the same output".format(
-                      backed.hsi_output, plan[1].hsi_output))
+                  "with HSIOutput 1 (register 23 only), which gives the same output".format(
+                      saved[MagCalControl].hsi_output))
     if not done:
         if folded:
             return ["the device's output already matches the backup's, in folded form (nothing written): " + folded]
         return ["the device already matches the backup (nothing written)"]
-    return ([folded] if folded else []) + done
+    return ([folded] if folded else []) + ["register {} restored".format(r) for r in done]
 
 
-def apply_solution(device, C, B, backup_dir=None, persist=False, port=None):
+def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, journal=None):
     """Write a solution (raw frame, Gauss) to register 23 and set HSIOutput to register 23 only.
 
-    The registers are backed up first; on any failure they are written back. Returns
-    (backup path, notes)."""
+    The registers are backed up first (the procedure's backup) and the intent journaled; on any
+    failure they are written back with the procedure's rules. Returns (backup path, notes)."""
     import numpy as np
     from ..registers import HsiOutput, MagCalControl, MagCompensation
-    from .backup import BACKED_UP, backup_data, restore_plan
+    from .backup import BACKED_UP, OPTIONAL, backup_data, encode_registers, restore_registers
     info = device.info or device.identify()
-    saved = {cls: device.read_register(cls) for cls in BACKED_UP}
+    saved = {cls: device.read_optional(cls) if cls in OPTIONAL else device.read_register(cls) for cls in BACKED_UP}
+    saved = {cls: value for cls, value in saved.items() if value is not None}
     path = write_backup(backup_dir or default_backup_dir(), backup_data(info, saved, port))
     C = np.asarray(C, float)
     value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
     control = saved[MagCalControl].replace(device.generation, output=HsiOutput.REGISTER_23)
+    entry = None
+    if journal is not None:
+        entry = journal.begin("apply", info, port, saved, device.generation, path,
+                              intent=["the solution to register 23", "HSIOutput register 23 only"] +
+                              (["WNV"] if persist else []))
     try:
         device.write_register(value)
         device.write_register(control)
         if persist:
+            if entry is not None:
+                entry.update(phase="persist", applied=encode_registers({MagCompensation: value, MagCalControl: control}))
             device.write_settings()
     except BaseException:
-        plan, _ = restore_plan(saved, device.generation)
-        for old in plan:
-            try:
-                device.write_register(old)
-            except VnhostError:
-                log.error("could not restore register %d: run `vnhost restore %s`", type(old).id, path)
+        try:
+            restore_registers(device, saved, device.generation)
+            if entry is not None:
+                entry.clear()
+        except VnhostError as exc:
+            log.error("could not restore the registers (%s): run `vnhost restore %s` or `vnhost recover`", exc, path)
         raise
+    if entry is not None:
+        entry.clear()
     notes = []
     if saved[MagCalControl].output(device.generation) is HsiOutput.ONBOARD:
         notes.append("HSIOutput was 'use on-board'; it is now register 23 only, so register 47 no longer applies")

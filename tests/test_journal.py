@@ -1,0 +1,171 @@
+"""Issue 13: the journal. A state-changing vnhost killed with SIGKILL is repaired by the next vnhost
+command that opens the device (or by ``vnhost recover``), from what it recorded before its first
+write; a run killed after verification is recognised as finished."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from test_cli import SimProcess, vnhost
+from test_cli_calibrate import output_of, same_output
+
+from vnhost.device import Device
+from vnhost.procedure.backup import encode_registers
+from vnhost.procedure.journal import Journal, recover
+from vnhost.registers import MagCalControl, MagCompensation
+
+
+def _start(args, state):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("VNHOST_")}
+    env["VNHOST_STATE_DIR"] = state
+    return subprocess.Popen([sys.executable, "-m", "vnhost"] + args, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _wait_for(proc, words, seconds=60):
+    deadline = time.monotonic() + seconds
+    line = ""
+    while words not in line and time.monotonic() < deadline and proc.poll() is None:
+        line = proc.stderr.readline()
+    assert words in line, "never saw {!r}".format(words)
+
+
+def _info(path, state):
+    result = vnhost("info", "--port", path, "--json", env={"VNHOST_STATE_DIR": state})
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout), result.stderr
+
+
+def test_kill_9_during_collection_is_repaired_by_the_next_info(tmp_path):
+    state = str(tmp_path / "state")
+    with SimProcess("--speed", "5") as sim:       # the simulator outlives the killed process
+        before, _ = _info(sim.path, state)
+        proc = _start(["calibrate", "--port", sim.path, "--yes"], state)
+        _wait_for(proc, "phase collect")
+        time.sleep(1.0)                             # well into collection: 44 changed, 47 reset
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)
+        assert proc.returncode == -signal.SIGKILL
+        journal = os.listdir(os.path.join(state, "journal"))
+        assert len(journal) == 1, journal
+        killed = vnhost("register", "read", "44", "--port", sim.path, "--json", env={"VNHOST_STATE_DIR": "/nonexistent"})
+        assert json.loads(killed.stdout)["values"]["hsi_output"] == 1     # left as the kill found it
+        after, stderr = _info(sim.path, state)
+        again, quiet = _info(sim.path, state)
+    assert "unfinished `vnhost calibrate`" in stderr and "completed its rollback" in stderr, stderr
+    assert same_output(output_of(before), output_of(after))
+    assert os.listdir(os.path.join(state, "journal")) == [] and quiet == ""
+    assert same_output(output_of(after), output_of(again))
+
+
+def _dead_entry(state, **changes):
+    """Make every journal entry under ``state`` look like the record of a process that has ended."""
+    child = subprocess.Popen([sys.executable, "-c", ""])
+    child.wait()
+    folder = os.path.join(state, "journal")
+    for name in os.listdir(folder):
+        path = os.path.join(folder, name)
+        data = json.load(open(path))
+        data.update(pid=child.pid, **changes)
+        json.dump(data, open(path, "w"))
+
+
+def test_recover_without_a_port_uses_the_port_the_journal_names(tmp_path):
+    state = str(tmp_path)
+    with SimProcess("--motion", "still") as sim:
+        before, _ = _info(sim.path, state)
+        device = Device.open(sim.path)
+        saved = {cls: device.read_register(cls) for cls in (MagCompensation, MagCalControl)}
+        Journal(state).begin("apply", device.info, sim.path, saved, device.generation)
+        device.write_register(MagCompensation(((1.1, 0, 0), (0, 0.9, 0), (0, 0, 1.0)), (0.1, 0.0, 0.0)))
+        device.close()                                # as if killed here
+        nothing = vnhost("recover", env={"VNHOST_STATE_DIR": state})
+        assert "nothing to recover" in nothing.stdout     # the process is still "alive": ours
+        _dead_entry(state)
+        result = vnhost("recover", env={"VNHOST_STATE_DIR": state})
+        after, _ = _info(sim.path, state)
+    assert result.returncode == 0, result.stderr
+    assert "unfinished `vnhost apply`" in result.stdout and "registers 23 written back" in result.stdout
+    assert same_output(output_of(before), output_of(after))
+
+
+def test_a_journal_in_its_persist_phase_whose_registers_hold_the_solution_is_finished(tmp_path):
+    state = str(tmp_path)
+    device = Device.open("vnsim://?speed=max")
+    saved = {cls: device.read_register(cls) for cls in (MagCompensation, MagCalControl)}
+    entry = Journal(state).begin("calibrate", device.info, "vnsim://", saved, device.generation)
+    solution = MagCompensation(((1.02, 0, 0), (0, 0.98, 0), (0, 0, 1.0)), (0.05, -0.02, 0.01))
+    control = MagCalControl(0, 1, 5)
+    device.write_register(solution)
+    device.write_register(control)
+    entry.update(phase="persist", applied=encode_registers({MagCompensation: solution, MagCalControl: control}))
+    device.write_settings()
+    _dead_entry(state, persisted=True)
+    lines = recover(device, state)
+    assert len(lines) == 1 and "recognised as finished" in lines[0] and "written it to flash" in lines[0]
+    assert device.read_register(MagCompensation) == solution
+    assert os.listdir(os.path.join(state, "journal")) == []
+
+
+def test_a_killed_register_write_is_undone_by_the_next_command(tmp_path):
+    state = str(tmp_path)
+    device = Device.open("vnsim://?speed=max")
+    old = device.read_register(MagCompensation)
+    Journal(state).begin("register write", device.info, "vnsim://", {MagCompensation: old}, device.generation)
+    device.write_register(MagCompensation(((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0)), (0.3, 0.0, 0.0)))
+    _dead_entry(state)
+    lines = recover(device, state)
+    assert "unfinished `vnhost register write`" in lines[0]
+    assert device.read_register(MagCompensation) == old
+
+
+def test_a_journal_that_cannot_be_written_stops_the_run_before_any_write(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    result = vnhost("calibrate", "--port", "vnsim://?speed=max", "--yes", "--state-dir", str(blocker / "state"),
+                    "--backup-dir", str(tmp_path / "b"))
+    assert result.returncode == 78 and "Traceback" not in result.stderr and "journal" in result.stderr
+
+
+def test_a_replugged_cable_under_a_stable_name_is_ridden_out_on_a_real_pty(tmp_path):
+    """The /dev/serial/by-id name of a USB adapter vanishes and comes back naming another tty: here a
+    symlink that first names one `vnhost sim` pty, then (the first simulator gone, as a device that
+    lost its power) another one with the same serial number. The run goes on within its grace."""
+    state = str(tmp_path / "state")
+    link = str(tmp_path / "usb-VectorNav-if00-port0")
+    first = SimProcess("--seed", "4")          # real time: a calibration on a pty must not run ahead
+    with first:
+        os.symlink(first.path, link)
+        proc = _start(["calibrate", "--port", link, "--yes", "--no-persist", "--json", "--replug-grace", "20",
+                       "--timeout", "20"], state)
+        _wait_for(proc, "phase collect")
+        time.sleep(0.5)
+        os.unlink(link)                                   # pulled
+        first.proc.send_signal(signal.SIGTERM)
+        first.proc.wait(timeout=10)
+    time.sleep(1.0)
+    with SimProcess("--seed", "4") as second:   # plugged in again, another pty
+        os.symlink(second.path, link)
+        out, err = proc.communicate(timeout=120)
+        after, _ = _info(link, state)
+    report = json.loads(out)
+    assert proc.returncode == 0, err
+    assert report["status"] == "passed" and "is back (serial number" in err
+    assert any("came back" in n for n in report["notes"]) and any("reset itself" in n for n in report["notes"])
+    assert after["mag_cal_control"]["hsi_output"] == 1     # the verified calibration is in place
+
+
+def test_a_journal_of_an_in_process_simulator_is_dropped_not_applied_elsewhere(tmp_path):
+    state = str(tmp_path)
+    device = Device.open("vnsim://?speed=max")
+    Journal(state).begin("calibrate", device.info, "vnsim://?speed=max",
+                         {MagCompensation: MagCompensation(((2.0, 0, 0), (0, 2.0, 0), (0, 0, 2.0)), (0.5, 0, 0))},
+                         device.generation)
+    _dead_entry(state)
+    assert recover(device, state, "vnsim://?speed=max") == []          # a new simulator: nothing of it
+    assert recover(device, state, "/dev/ttyUSB0") == []                # its simulator ended with it: dropped
+    assert os.listdir(os.path.join(state, "journal")) == []
+    assert device.read_register(MagCompensation) == MagCompensation()
