@@ -113,6 +113,9 @@ def next_command(device, state):
 
 
 def _open(seed, **options):
+    # the device sits still until the estimator is reset: a factory device (its estimator running,
+    # its output using register 47) that moved on its own would change its output by itself
+    options.setdefault("motion_start", "reset")
     url = "vnsim://?speed=max&seed={}".format(seed) + "".join("&{}={}".format(k, v) for k, v in options.items())
     return Device.open(url)
 
