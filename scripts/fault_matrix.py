@@ -20,6 +20,14 @@ from faultmatrix import (COMMAND_FAULTS, COMMANDS, FAULTS, PHASES, RATES, run_ca
 SHORT = {"survived": "survived", "failed cleanly": "failed cleanly", "lost": "LOST"}
 
 
+def table(p, what, columns, rows, cell):
+    """A Markdown table: one row per ``what``, one column per entry of ``columns``."""
+    p("| {} | ".format(what) + " | ".join(columns) + " |")
+    p("|---|" + "---|" * len(columns))
+    for name, row in rows.items():
+        p("| `{}` | {} |".format(name, " | ".join(cell(r) for r in row)))
+
+
 def cell(r):
     if r["outcome"] == "survived":
         return "survived"
@@ -58,10 +66,7 @@ def main():
       "WNV without passed verification: {}.".format(len(results), counts["survived"], counts["failed cleanly"],
                                                     counts["lost"], wnv_unverified))
     p()
-    p("| fault | " + " | ".join(PHASES) + " |")
-    p("|---|" + "---|" * len(PHASES))
-    for fault, row in rows.items():
-        p("| `{}` | {} |".format(fault, " | ".join(cell(r) for r in row)))
+    table(p, "fault", PHASES, rows, cell)
     p()
     p("`kill -9` after WNV, before the run cleared its journal: {} (the next command finds registers 23".format(
         after_wnv["outcome"]))
@@ -75,10 +80,7 @@ def main():
     p("output it leaves can be compared). `apply` writes a host fit without `--persist`; `restore` puts")
     p("a backup back over a register 23 changed since.")
     p()
-    p("| command | " + " | ".join(COMMAND_FAULTS) + " |")
-    p("|---|" + "---|" * len(COMMAND_FAULTS))
-    for command, row in commands.items():
-        p("| `{}` | {} |".format(command, " | ".join(cell(r) for r in row)))
+    table(p, "command", COMMAND_FAULTS, commands, cell)
     p()
     p("## Reading the tables")
     p()

@@ -141,10 +141,9 @@ def test_the_summary_says_what_the_device_holds():
     slow = describe_report(_report(status="failed", reason="not_enough_motion", notes=[
         "collection ended at the time limit (120 s)"]))
     assert "(turn the device through more orientations, or give a longer --timeout)" in slow
-    done = describe_report(_report(applied=True, persisted=True, verification=_verification(True), notes=[
-        "on-board and host solutions differ by up to 6.57 deg of heading", STILL_MOVING_NOTE]))
-    assert "written to flash, so it survives a reset" in done
-    assert "6.57 deg of heading: nothing to do" in done and "(nothing to redo)" in done
+    done = describe_report(_report(applied=True, persisted=True, verification=_verification(True),
+                                   notes=[STILL_MOVING_NOTE]))
+    assert "written to flash, so it survives a reset" in done and "(nothing to redo)" in done
     lost = describe_report(_report(status="failed", reason="device_lost", notes=[
         "the port failed: the registers could not be restored; run `vnhost restore /b.json` once the device is back"]))
     assert "device: NOT restored" in lost

@@ -84,15 +84,20 @@ def test_ctrl_c_while_collecting_restores_and_says_so_and_the_line_fits(tmp_path
     assert all(a != b for a, b in zip(advice, advice[1:]))   # said again only when it changes
 
 
-@pytest.mark.parametrize("columns", [COLUMNS, 40])
-def test_every_rewritten_line_fits_the_terminal(tmp_path, columns):
-    with Terminal(["calibrate", "--port", "vnsim://?speed=max&seed=3", "--no-persist"], tmp_path,
-                  columns=columns) as term:
+def _calibrated(tmp_path, url, columns):
+    """A whole calibration at a terminal of ``columns``, Enter at the first prompt; its screen text."""
+    with Terminal(["calibrate", "--port", url, "--no-persist"], tmp_path, columns=columns) as term:
         term.expect(rb"then press Enter", 30)
         term.send(b"\n")
         code = term.wait(120)
         text = term.text
     assert code == 0, text[-2000:]
+    return text
+
+
+@pytest.mark.parametrize("columns", [COLUMNS, 40])
+def test_every_rewritten_line_fits_the_terminal(tmp_path, columns):
+    text = _calibrated(tmp_path, "vnsim://?speed=max&seed=3", columns)
     rewritten = [piece for line in text.split("\n") for piece in line.split("\r")[1:]]
     rewritten = [re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", p) for p in rewritten]
     assert rewritten and all(len(p) < columns for p in rewritten), max(rewritten, key=len)
@@ -113,3 +118,15 @@ def test_ctrl_c_at_the_save_prompt_rolls_back(tmp_path):
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["status"] == "aborted" and report["restored"] and not report["persisted"]
     assert "device: restored from the backup" in text
+
+
+def test_the_bins_shown_never_decrease(tmp_path):
+    text = _calibrated(tmp_path, "vnsim://?speed=max&seed=5&motion=axes", COLUMNS)
+    shown = [re.match(r"bins \[([#.]{8})\] (\d)/8", line) for line in _live_lines(text)]
+    shown = [m for m in shown if m]
+    assert len(shown) >= 3, text[-2000:]
+    counts = [int(m.group(2)) for m in shown]
+    assert counts == sorted(counts), counts
+    for before, after in zip(shown, shown[1:]):      # a bin once filled stays filled
+        assert all(b == "." or a == "#" for b, a in zip(before.group(1), after.group(1))), (before, after)
+    assert "verifying on fresh data" in text

@@ -9,7 +9,6 @@ nothing to do.
 from .procedure.backup import FOLD_NOTE
 
 STILL_MOVING_NOTE = "the device was still moving when the settings were written to flash"
-DIFFER_NOTE = "on-board and host solutions differ by"
 
 
 def describe_verification(v):
@@ -44,15 +43,8 @@ def device_outcome(r):
 
 def _note(n, r):
     """A note, with what it means for the person."""
-    v = r.get("verification") or {}
     if n == FOLD_NOTE:
         return None  # said in the device line
-    if n.startswith(DIFFER_NOTE):
-        if r["status"] == "passed" and not r["dry_run"] and v.get("passed"):
-            return n + ": nothing to do, the solution written ({}) passed verification on fresh data".format(r["source"])
-        if r["dry_run"]:
-            return n + ": a dry run verifies nothing; a real run checks the one it writes on fresh data"
-        return n
     if n == STILL_MOVING_NOTE:
         return (n + ": the calibration is saved all the same; WNV while moving may disturb the attitude filter "
                 "for a moment, so if the attitude output looks off, power-cycle the sensor (nothing to redo)")

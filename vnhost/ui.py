@@ -187,8 +187,12 @@ class LogUI:
 
 def live_line(machine):
     """The live line while collecting, and the advice (None once there is nothing to advise)."""
-    from .procedure.machine import TARGET_PREDICTED_DEG
+    from .procedure.machine import TARGET_PREDICTED_DEG, VERIFY_SECONDS
     cov = machine.coverage
+    if machine.phase == "verify":   # fresh data: its own coverage, not the bins collection filled
+        return ("verifying on fresh data: {:.0f} of {:.0f} s, grid {:.0f} %, progress {} %".format(
+            len(machine.samples) / float(machine.stream_rate()), VERIFY_SECONDS, cov.get("grid_filled_pct", 0.0),
+            machine.progress), "Next: " + cov.get("suggestion", "keep turning the device"))
     bins = "".join("#" if b else "." for b in cov.get("bins", [0] * 8))
     predicted = machine.predicted
     text = "bins [{}] {}/8, grid {:.0f} %, predicted heading error {}, progress {} %".format(

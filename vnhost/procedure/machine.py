@@ -411,7 +411,7 @@ class Calibration:
 
     def _arrays(self):
         from ..solver.data import Samples, regular_times
-        t = regular_times([s[0] for s in self.samples], self._stream_rate())
+        t = regular_times([s[0] for s in self.samples], self.stream_rate())
         mag = np.array([s[1] for s in self.samples], float)
         accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None
         gyro = np.array([s[3] for s in self.samples], float) if all(s[3] is not None for s in self.samples) else None
@@ -419,7 +419,7 @@ class Calibration:
             t = None
         return Samples(mag, t, accel, gyro, units="G")
 
-    def _stream_rate(self):
+    def stream_rate(self):
         if getattr(self, "stream", "ascii") == "binary":
             return self._binary_source().rate()
         rate = self.saved.get(AsyncDataOutputFrequency)
@@ -458,13 +458,18 @@ class Calibration:
             self._bins_seen[np.unique(octant(U))] = True
             self._cells_seen[np.unique(grid_cell(U))] = True
         cov = coverage(mags, centre)
+        cov["bins"] = [max(int(n), 1) if seen else 0 for n, seen in zip(cov["bins"], self._bins_seen)]
         cov["bins_filled"] = int(np.sum(self._bins_seen))
         cov["grid_filled_pct"] = float(np.mean(self._cells_seen) * 100.0)
         vertical = (self.host.alignment or {}).get("vertical") if self.host is not None else None
         if self.options.interactive and self.host is not None and vertical and self._vertical_limits():
             self._still_advised = True
-            cov["suggestion"] = ("the vertical limits the result: hold the device still for a second at this attitude, "
-                                 "then turn it to another ({} still moments so far)".format(vertical["still_moments"]))
+            why = ("the gyro disagrees with the accelerometer (scale {:+.2f}), so the vertical comes from still "
+                   "moments".format(vertical["gyro_scale"]) if vertical.get("gyro_consistent") is False else
+                   "the vertical limits the result")
+            cov["suggestion"] = why + ": hold the device still for a second at this attitude, then turn it to another"
+        elif self._still_advised and vertical:
+            cov["suggestion"] = "enough still moments ({}): keep turning calmly".format(vertical["still_moments"])
         self.coverage = cov
 
     def _vertical_limits(self):
@@ -578,6 +583,7 @@ class Calibration:
             out.append(Candidate("host", *self.host_raw, host.predicted_heading_error_deg, host.rotation_cov,
                                  "; ".join(n for n in host.notes if "alignment with gravity" in n)))
         self.alignment = self._alignment_report(host.alignment, host.model == 12)
+        self.notes.extend((host.alignment or {}).get("notes", []))
         if self.onboard_raw is None:
             return out
         problem = self._invalid(self.onboard_raw, raw_data)
@@ -736,9 +742,7 @@ class Calibration:
     def _grow_verify_coverage(self, X):
         from ..solver.coverage import coverage
         cov = coverage(X, np.zeros(3))
-        norms = np.linalg.norm(X, axis=1)
-        cov["suggestion"] = "verifying on fresh data: keep turning (norm so far varies by {:.2f} %)".format(
-            100.0 * (np.percentile(norms, 99.5) - np.percentile(norms, 0.5)) / 2.0 / float(np.median(norms)))
+        cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
         self.coverage = cov
 
     def _verified(self, now, samples=None, **_):

@@ -274,7 +274,7 @@ class Runner:
     def _listen(self, seconds):
         clock = self.device.clock
         deadline = clock.now() + seconds
-        gap = max(1.0, 3.0 / self.machine._stream_rate())
+        gap = max(1.0, 3.0 / self.machine.stream_rate())
         messages, answer = [], None
         last = clock.now()
         while clock.now() < deadline and self.signal is None:

@@ -48,7 +48,7 @@ def align(C, B, samples, vert=None):
     vert = find_vertical(samples) if vert is None else vert
     out = {"samples": 0, "rotation": np.eye(3).tolist(), "rotation_deg": 0.0, "observable": False,
            "reason": "", "covariance": np.zeros((3, 3)).tolist(), "significance": 0.0, "compose": False,
-           "implausible": False, "sigma_deg": None, "vertical": vert.to_json()}
+           "implausible": False, "sigma_deg": None, "vertical": vert.to_json(), "notes": list(vert.notes)}
     X, down, sigma, times, weight = _looks(C, B, samples, vert)
     out["samples"] = int(len(X))
     if vert.source == "still moments" and len(X) < MIN_STILL_MOMENTS:

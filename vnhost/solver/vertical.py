@@ -318,7 +318,8 @@ def vertical(samples, gyro_consistent=None):
             if not consistent:
                 notes.append("the gyro disagrees with the accelerometer: its rates turn the vertical {:+.3f} "
                              "times as far as the accelerometer saw it turn ({}); the vertical comes from still "
-                             "moments only".format(scale, _diagnosis(scale)))
+                             "moments only, and no rotation learned from the gyro is used (the device's own "
+                             "attitude relies on that gyro: check its configuration)".format(scale, _diagnosis(scale)))
     still = still_mask(t if timed else None, accel, gyro, bool(consistent))
     moments = len(_runs(still)) if timed else int(np.sum(still))
     if gyro is None or not consistent:
