@@ -70,9 +70,12 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
             dip_for_bound = abs(out["dip_deg"])
     bound = heading_error_bound_deg(out["norm_half_range_pct"], dip_for_bound)
     if rotation_cov is not None:
+        # what the norm sees (a residual hard and soft iron) and what it cannot (the rotation) are
+        # independent errors: their bounds add in quadrature
         from .fit import predicted_heading_error
-        bound += predicted_heading_error(("rot_x", "rot_y", "rot_z"), np.asarray(rotation_cov), np.eye(3), 1.0,
-                                         dip_for_bound)
+        rotation = predicted_heading_error(("rot_x", "rot_y", "rot_z"), np.asarray(rotation_cov), np.eye(3), 1.0,
+                                           dip_for_bound)
+        bound = math.hypot(bound, rotation)
     out["heading_error_bound_deg"] = bound
     out["max_norm_variation_pct"] = max_norm_variation
     out["an012_pass"] = bool(out["norm_half_range_pct"] < max_norm_variation)
