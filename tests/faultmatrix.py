@@ -134,7 +134,9 @@ def run_case(phase, fault, seed=21, **options):
         report = None
     wnv = any(text.startswith("VNWNV") for _, text in engine.received)
     if report is not None and report["status"] == "passed":
-        good = engine.truth_report()["heading_error_worst_deg"] < 0.5 and report["verification"]["passed"]
+        # a calibration that passed must hold what it claims: the true error within the bound it reported
+        good = report["verification"]["passed"] and \
+            engine.truth_report()["heading_error_worst_deg"] <= report["verification"]["heading_error_bound_deg"]
         outcome = "survived" if good and report["persisted"] else "lost"
         code = 0
         next_command(device, state)                  # nothing to do, and nothing undone

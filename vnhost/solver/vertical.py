@@ -40,8 +40,7 @@ INTEGRATION_ERROR = 0.01        # drift of the two-sample integration, per |omeg
 GAP_FACTOR = 5.0                # an interval this many times the usual one is a gap in the data
 MIN_STRETCH_SECONDS = 2.0       # a stretch between gaps shorter than this gives no vertical
 ACCEL_NOISE_FLOOR = 0.001       # radians of tilt: no vertical is known better than this
-GYRO_FIT_SECONDS = 8.0          # windows over which the gyro's bias and scale are fitted
-GYRO_SMOOTH_SECONDS = 4.0       # the accelerometer's direction averaged over this (in a fixed frame)
+GYRO_FIT_SECONDS = 8.0          # a stretch shorter than this gives no fit of the gyro's bias and scale
 LONG_RUN_SECONDS = 2.0          # blocks of the residual for its long-run variance (the prior's weight)
 MIN_BLOCKS = 8
 HAC_SECONDS = 4.0               # how far the scores' autocorrelation is summed
@@ -208,8 +207,9 @@ def _frames(steps):
 
 
 def _calibrate_gyro(t, raw, gyro, still):
-    """The gyro with its bias and per-axis scale error removed, and (bias, scale), or None where the
-    data leave them undetermined or implausible.
+    """The gyro with its bias and per-axis scale error removed, and (the six fitted, the vertical's
+    sensitivity to the eight fitted per sample, their covariance), or None where the data are too
+    short or the fit implausible.
 
     Gravity is fixed in the world: with the rates integrated from the first sample, down_i = P_i g0
     for one g0. A bias b and scale error s turn that into P_i (g0 - [g0]x (S_i b + T_i s)), S and T
@@ -274,7 +274,7 @@ def _calibrate_gyro(t, raw, gyro, still):
     world = world - world.mean(axis=0)
     kept = np.fft.irfft(np.fft.rfft(world, 2 * len(P), axis=0) * high[:, None], 2 * len(P), axis=0)[:len(P)]
     sensitivity = np.einsum("nij,njk->nik", P, kept.reshape(len(P), 3, -1))
-    return (gyro - total[:3]) / (1.0 + total[3:]), (tuple(total), sensitivity, cov, noise2, stride)
+    return (gyro - total[:3]) / (1.0 + total[3:]), (tuple(total), sensitivity, cov)
 
 
 def _long_run_variance(residual, block):
@@ -375,18 +375,13 @@ def vertical(samples, gyro_consistent=None):
         calibrated, calibration = _calibrate_gyro(t[part], raw[part], gyro[part], still[part])
         if calibration is not None:
             fitted = calibration[0]
-            if np.max(np.abs(fitted[:3])) > GYRO_BIAS_TYPICAL / 4 or np.max(np.abs(fitted[3:])) > GYRO_SCALE_TYPICAL / 4:
+            if np.max(np.abs(fitted[:3])) > GYRO_BIAS_TYPICAL / 2 or np.max(np.abs(fitted[3:])) > GYRO_SCALE_TYPICAL / 2:
                 notes.append("a gyro bias of ({:+.4f}, {:+.4f}, {:+.4f}) rad/s and scale error of ({:+.2%}, {:+.2%}, "
                              "{:+.2%}) were fitted against the accelerometer and removed".format(*fitted))
         down[part], error[part], sigma[part] = _fuse(t[part], accel[part], raw[part], calibrated, still[part])
         if calibration is not None:
-            # the fit's residual also held the gyro's random walk, which the filter follows: the noise
-            # that g0, bias and scale carry is the accelerometer's departure from the filtered vertical
-            _, sensitivity, cov, noise2, stride = calibration
-            residual = (raw[part] - down[part])[::stride]
-            block = max(2, int(round(LONG_RUN_SECONDS / (stride * float(np.median(np.diff(t[part])))))))
-            blocks.append((a, b, sensitivity))
-            covs.append(cov)
+            blocks.append((a, b, calibration[1]))
+            covs.append(calibration[2])
         trusted[part] = True
     sigma[still & trusted] = np.minimum(sigma[still & trusted], _still_sigma(raw, still & trusted, t)) \
         if np.any(still & trusted) else sigma[still & trusted]
