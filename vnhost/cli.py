@@ -445,7 +445,7 @@ def verify(path, solution, max_norm_variation, as_json):
 
 @exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
        e65="rejected (verification failed, planar motion...); device restored",
-       e66="not enough motion; the device is restored",
+       e66="not enough motion, or a heading too uncertain to write; the device is restored",
        e74="I/O error, or the device lost mid-run (vnhost restore BACKUP)",
        e130="interrupted by SIGINT (Ctrl-C); the device is restored",
        e143="interrupted by SIGTERM; the device is restored")
@@ -463,6 +463,9 @@ def verify(path, solution, max_norm_variation, as_json):
               help="Verification limit on the spread of the dip angle, degrees.")
 @number_option("--converge-rate", type=Number(1, 5, integer=True), default=5, show_default=True,
               help="On-board estimator rate: 1 slow and accurate .. 5 fast (register 44).")
+@number_option("--max-predicted", type=Number(0.0, low_open=True), default=1.5, show_default=True,
+              help="Write no solution predicted to leave more heading error than this, degrees (2 sigma, "
+                   "worst attitude).")
 @click.option("--no-persist", is_flag=True, help="Apply and verify, but do not write to flash (WNV).")
 @click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
 @click.option("--allow-offsets-only", is_flag=True,
@@ -475,7 +478,8 @@ def verify(path, solution, max_norm_variation, as_json):
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, writable=True), default=None,
               help="Also write the JSON report here.")
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
-              no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir, report_path):
+              max_predicted, no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
+              report_path):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
     Backs up, resets the on-board estimator, collects while the device is turned, validates,
@@ -489,7 +493,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
                       max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
-                      confirm=interactive)
+                      confirm=interactive, max_predicted=max_predicted)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
     state_dir = _state_dir(state_dir)
     backup_dir = backup_dir or os.path.join(state_dir, "backups")

@@ -122,6 +122,8 @@ class Calibration:
         self.samples = []             # (t, mag, accel, gyro) during collection
         self.collected = None         # Samples of the raw field collected, once solved (for the history)
         self.predictions = {}         # source -> predicted heading error of each candidate, degrees
+        self._last_candidates = []    # the candidates of the last solve (procedure.choice.Candidate)
+        self._verify_start = None
         self.alignment = None         # the written solution's alignment with gravity, for the report
         self._rotation_cov = None     # mean square error of the rotation left in the written solution
         self._bins_seen = np.zeros(8, bool)      # coverage only grows: AN012's bins and the grid's cells
