@@ -229,3 +229,15 @@ def test_monte_carlo_on_the_simulator(name, options, target, seed):
 @pytest.mark.parametrize("name, options, target, seed", THEIRS, ids=[v[0] for v in THEIRS])
 def test_monte_carlo_on_the_independent_model(name, options, target, seed):
     _check(name, target, mc.calibrate_independent(options, IndependentVN100))
+
+
+def test_verification_ends_instead_of_listening_for_no_time():
+    # found on the independent model: a listen of a few ms left before VERIFY_SECONDS does not move
+    # a virtual clock, and verification asked for it again and again
+    from vnhost.procedure.machine import VERIFY_SECONDS, Calibration, Failure, Listen, Options
+    machine = Calibration(Options())
+    machine._verify_start = 0.0
+    with pytest.raises(Failure):                  # too few samples: it judged, it did not listen again
+        machine._verifying(VERIFY_SECONDS - 1e-9, samples=[])
+    action = machine._verifying(VERIFY_SECONDS - 0.5, samples=[])
+    assert isinstance(action, Listen) and action.seconds >= 0.1

@@ -732,13 +732,13 @@ class Calibration:
         """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
         self._take(samples)
         elapsed = now - self._verify_start
-        if elapsed < VERIFY_SECONDS:
+        if elapsed < VERIFY_SECONDS - 0.05:   # (a last listen of a few ms would not move a virtual clock)
             if len(self.samples) >= 3:
                 X = np.array([s[1] for s in self.samples], float)
                 self._grow_verify_coverage(X)
             self.progress = max(self.progress, int(PROGRESS["verify"] + 19 * min(1.0, elapsed / VERIFY_SECONDS)))
             self.events.append(("verify", "coverage"))
-            return self._wait(Listen(min(1.0, VERIFY_SECONDS - elapsed)), self._verifying)
+            return self._wait(Listen(max(0.1, min(1.0, VERIFY_SECONDS - elapsed))), self._verifying)
         return self._verified(now)
 
     def _grow_verify_coverage(self, X):
