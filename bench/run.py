@@ -20,6 +20,7 @@ BENCHMARKS = (
     (6, "memory"),
     (7, "fit_speed"),
     (8, "onboard_vs_host"),
+    (9, "variants"),
 )
 
 
