@@ -4,9 +4,9 @@ The accelerometer measures gravity plus the hand's linear acceleration (a few te
 degree or two of apparent tilt, correlated over seconds). The gyro carries the vertical through
 the motion; the accelerometer pulls it back with time constant FILTER_SECONDS (STILL_SECONDS while
 the device is still). The gyro is integrated exactly (one rotation per sample interval), its bias
-and scale error fitted first (in a frame fixed in the world the accelerometer's direction must stay
-put: over windows of GYRO_FIT_SECONDS its drift is linear in them), then run forwards and
-backwards: what is left of a gyro error drifts the two passes in opposite directions, and the
+and scale error fitted first (gravity is fixed in the world: in the frame the gyro carries, the
+accelerometer's direction drifts only by the gyro's errors, so one fit over the whole run finds
+them), then run forwards and backwards from that fit's gravity: what is left of a gyro error drifts the two passes in opposite directions, and the
 hand's acceleration (power between 0.2 and 2 Hz) lags in one and leads in the other, so their blend
 cancels both to first order. Its own error is estimated from the data: the accelerometer's
 departure from the vertical, taken to a fixed frame and filtered as the blend filters it.
