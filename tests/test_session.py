@@ -198,6 +198,7 @@ def _git_status():
 
 def test_the_tour_runs_twice_with_the_documented_exit_codes_and_leaves_nothing(tmp_path):
     """The tour's vnhost lines (not pip, not the install script, which test_operations runs), twice."""
+    pytest.importorskip("matplotlib", reason="the tour plots (extra [plot])")
     before = _git_status()
     lines = _tour()
     for run in range(2):
