@@ -320,3 +320,9 @@ def test_formats_each_recover_the_compensated_field():
     with pytest.raises(ValueError):
         render(C, B, "counts", "vn100")
     assert "dropped" in render(C + np.array([[0, 0.01, 0], [0, 0, 0], [0, 0, 0]]), B, "G", "px4")
+
+
+def test_a_header_without_the_magnetometer_columns_is_a_clear_error():
+    # found by hypothesis on Python 3.9: a lone "X" header made a one-column file with no field in it
+    with pytest.raises(RejectedError, match="mx my mz"):
+        parse_samples(["X", "0"])

@@ -100,6 +100,9 @@ def parse_samples(lines, source="input"):
         if all(n in index for n in names):
             return data[:, [index[n] for n in names]]
         return None
+    if group(["mx", "my", "mz"]) is None:
+        raise RejectedError("{}: a header names columns {} but not all of mx my mz (or x y z)".format(
+            source, " ".join(columns)))
     t = data[:, index["t"]] if "t" in index else None
     units = meta.get("units", "unknown")
     return Samples(group(["mx", "my", "mz"]), t, group(["ax", "ay", "az"]), group(["gx", "gy", "gz"]),
