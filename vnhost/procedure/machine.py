@@ -454,12 +454,13 @@ class Calibration:
 
     def _grow_coverage(self, mags, centre):
         """Bins and cells once seen stay seen (a person told to fill a bin must not see it empty again)."""
-        from ..solver.coverage import coverage, directions, grid_cell, octant
+        from ..solver.coverage import coverage, directions, grid_cell, octant, suggest
         U = directions(mags, centre)
         if len(U):
             self._bins_seen[np.unique(octant(U))] = True
             self._cells_seen[np.unique(grid_cell(U))] = True
         cov = coverage(mags, centre)
+        cov.update(suggest(U, self._cells_seen.astype(int)))   # what is still missing of all that was seen
         cov["bins"] = [max(int(n), 1) if seen else 0 for n, seen in zip(cov["bins"], self._bins_seen)]
         cov["bins_filled"] = int(np.sum(self._bins_seen))
         cov["grid_filled_pct"] = float(np.mean(self._cells_seen) * 100.0)
