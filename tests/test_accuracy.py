@@ -55,7 +55,7 @@ def test_the_gyro_is_checked_against_the_accelerometer(options, expected):
 @pytest.mark.parametrize("rate, limit", [(160, 0.3), (300, 1.0)])
 def test_exact_integration_does_not_drift_at_fast_turning(rate, limit):
     samples, engine = simulate(10, seed=1, gyro_noise=0, turn_rate=rate)
-    P = _frames(_steps(samples.t, samples.gyro, 1.0))
+    P = _frames(_steps(samples.t, samples.gyro))
     truth = _true_down(engine, samples.t)
     carried = np.einsum("nij,j->ni", P, truth[0])
     exact = np.max(_angle_deg(carried, truth))

@@ -56,13 +56,7 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
         keep = v.trusted
         if np.sum(keep) >= MIN_DIP_SAMPLES:
             dips = dip_angles(np.eye(3), np.zeros(3), X[keep], v.down[keep])
-            variance = v.sigma[keep] ** 2
-            if v.shared is not None and v.source != "still moments":
-                # and the part every sample shares (gravity's direction, the gyro's bias and scale)
-                sensitivity, shared_cov = v.shared
-                variance = variance + np.einsum("nij,jk,nik->n", sensitivity[keep], shared_cov,
-                                                sensitivity[keep]) / 2.0
-            noise = np.degrees(np.sqrt(np.mean(variance) + MAG_DIRECTION_NOISE ** 2))
+            noise = np.degrees(np.sqrt(np.mean(v.variance(keep)) + MAG_DIRECTION_NOISE ** 2))
             spread = float(np.std(dips))
             out.update({"dip_deg": float(np.median(dips)), "dip_noise_deg": float(noise),
                         "dip_spread_deg": float(math.sqrt(max(spread ** 2 - noise ** 2, 0.0))),

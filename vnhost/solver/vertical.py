@@ -76,6 +76,15 @@ class Vertical:
                         self.gyro_consistent, self.gyro_scale, self.still[keep], moments, list(self.notes),
                         pick(self.error), shared)
 
+    def variance(self, keep):
+        """The tilt error's variance (rad^2, per axis across the vertical) at the samples ``keep``:
+        each sample's own and the part all share (gravity's direction, the gyro's bias and scale)."""
+        variance = self.sigma[keep] ** 2
+        if self.shared is not None and self.source != "still moments":
+            sensitivity, shared_cov = self.shared
+            variance = variance + np.einsum("nij,jk,nik->n", sensitivity[keep], shared_cov, sensitivity[keep]) / 2.0
+        return variance
+
     def to_json(self):
         return {"source": self.source, "gyro_consistent": self.gyro_consistent,
                 "gyro_scale": None if self.gyro_scale is None else round(float(self.gyro_scale), 4),
@@ -149,12 +158,12 @@ def check_gyro(t, accel, gyro):
     return scale, int(np.sum(turned))
 
 
-def _steps(t, gyro, scale):
+def _steps(t, gyro):
     """Per-interval rotation matrices M_i with down_{i+1} = M_i down_i: the rotation vector of each
     interval by the trapezoid rule with the two-sample coning term (omega_i x omega_i+1) dt^2 / 12,
     then exactly, by Rodrigues (a first-order update drifts degrees in seconds of fast turning)."""
     dt = np.diff(t)
-    rate = scale * np.asarray(gyro, float)
+    rate = np.asarray(gyro, float)
     w = -(0.5 * (rate[1:] + rate[:-1]) * dt[:, None] +
           np.cross(rate[:-1], rate[1:]) * (dt * dt / 12.0)[:, None])   # the vertical turns against the body
     angle = np.linalg.norm(w, axis=1)
@@ -206,7 +215,7 @@ def _frames(steps):
     return P
 
 
-def _calibrate_gyro(t, raw, gyro, still):
+def _calibrate_gyro(t, raw, gyro):
     """The gyro with its bias and per-axis scale error removed, and (the six fitted, the vertical's
     sensitivity to the eight fitted per sample, their covariance), or None where the data are too
     short or the fit implausible.
@@ -223,43 +232,30 @@ def _calibrate_gyro(t, raw, gyro, still):
     typical = np.array([GYRO_BIAS_TYPICAL] * 3 + [GYRO_SCALE_TYPICAL] * 3)
     total = np.zeros(6)
     stride = max(1, n // 2000)
+    step = float(np.median(np.diff(t)))
     for _ in range(3):
         corrected = (gyro - total[:3]) / (1.0 + total[3:])
-        P = _frames(_steps(t, corrected, 1.0))
+        P = _frames(_steps(t, corrected))
         g0 = _unit(np.einsum("nji,nj->i", P, raw)[None, :])[0]
-        Pt = np.transpose(P[:-1], (0, 2, 1)) * np.diff(t)[:, None, None]
-        S = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt, axis=0)])[::stride]
-        T = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt * corrected[:-1, None, :], axis=0)])[::stride]
-        Ps, rs = P[::stride], raw[::stride]
-        K = np.array([[0, -g0[2], g0[1]], [g0[2], 0, -g0[0]], [-g0[1], g0[0], 0]])
-        e1 = _unit(np.cross(g0, [1.0, 0.0, 0.0] if abs(g0[0]) < 0.9 else [0.0, 1.0, 0.0])[None, :])[0]
-        e2 = np.cross(g0, e1)
-        J = np.concatenate([np.einsum("nij,j->ni", Ps, e1)[:, :, None], np.einsum("nij,j->ni", Ps, e2)[:, :, None],
-                            -np.einsum("nij,jk,nkl->nil", Ps, K, S) * typical[:3],
-                            -np.einsum("nij,jk,nkl->nil", Ps, K, T) * typical[3:]], axis=2).reshape(-1, 8)
-        e = (rs - np.einsum("nij,j->ni", Ps, g0)).reshape(-1)
+        sensitivity = _drift_jacobian(t, P, corrected, g0, typical)
+        J = sensitivity[::stride].reshape(-1, 8)
+        e = (raw[::stride] - np.einsum("nij,j->ni", P[::stride], g0)).reshape(-1)
         JJ, Je = J.T @ J, J.T @ e
         x0 = np.linalg.solve(JJ + 1e-12 * np.trace(JJ) * np.eye(8), Je)
         residual = (e - J @ x0).reshape(-1, 3)
         # neighbouring samples share the hand's push: count independent stretches, not samples
-        noise2 = _long_run_variance(residual, max(2, int(round(LONG_RUN_SECONDS / (stride * float(np.median(np.diff(t))))))))
+        noise2 = _long_run_variance(residual, max(2, int(round(LONG_RUN_SECONDS / (stride * step)))))
         prior = noise2 * np.diag([0.0, 0.0] + [1.0] * 6)
         x = np.linalg.solve(JJ + prior, Je)
         total = total + x[2:] * typical
     if np.max(np.abs(total[:3])) > MAX_GYRO_BIAS_FIT or np.max(np.abs(total[3:])) > MAX_GYRO_SCALE_FIT:
         return gyro, None
-    # how the vertical moves with what is left uncertain in g0, bias and scale, at every sample
-    S = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt, axis=0)])
-    T = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt * corrected[:-1, None, :], axis=0)])
-    sensitivity = np.concatenate([np.einsum("nij,j->ni", P, e1)[:, :, None], np.einsum("nij,j->ni", P, e2)[:, :, None],
-                                  -np.einsum("nij,jk,nkl->nil", P, K, S) * typical[:3],
-                                  -np.einsum("nij,jk,nkl->nil", P, K, T) * typical[3:]], axis=2)
     # the covariance by the sandwich of the scores' own autocorrelation (Bartlett weights out to
     # HAC_SECONDS): a hand's push between 0.2 and 2 Hz barely projects onto regressors as slow as
     # these, and only its correlation with them, not its variance, says how much
     Ainv = np.linalg.inv(JJ + prior)
     scores = np.einsum("nij,ni->nj", J.reshape(-1, 3, 8), residual)
-    lags = max(1, int(round(HAC_SECONDS / (stride * float(np.median(np.diff(t)))))))
+    lags = max(1, int(round(HAC_SECONDS / (stride * step))))
     meat = scores.T @ scores
     for k in range(1, min(lags, len(scores) - 1) + 1):
         c = scores[:-k].T @ scores[k:]
@@ -269,12 +265,26 @@ def _calibrate_gyro(t, raw, gyro, still):
     # what changes faster than FILTER_SECONDS stays in it (the slow rest is the accelerometer's noise,
     # which _error_estimate counts): in a fixed frame, the high pass 1 - 1 / (1 + (2 pi f tau)^2)
     world = np.einsum("nji,njk->nik", P, sensitivity).reshape(len(P), -1)
-    f = np.fft.rfftfreq(2 * len(P), float(np.median(np.diff(t))))
+    f = np.fft.rfftfreq(2 * len(P), step)
     high = 1.0 - 1.0 / (1.0 + (2 * math.pi * f * FILTER_SECONDS) ** 2)
     world = world - world.mean(axis=0)
     kept = np.fft.irfft(np.fft.rfft(world, 2 * len(P), axis=0) * high[:, None], 2 * len(P), axis=0)[:len(P)]
     sensitivity = np.einsum("nij,njk->nik", P, kept.reshape(len(P), 3, -1))
     return (gyro - total[:3]) / (1.0 + total[3:]), (tuple(total), sensitivity, cov)
+
+
+def _drift_jacobian(t, P, gyro, g0, typical):
+    """N x 3 x 8: how down_i = P_i g0 moves with g0 (two directions across it) and with a bias and
+    scale error of the gyro (in units of ``typical``)."""
+    Pt = np.transpose(P[:-1], (0, 2, 1)) * np.diff(t)[:, None, None]
+    S = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt, axis=0)])
+    T = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(Pt * gyro[:-1, None, :], axis=0)])
+    K = np.array([[0, -g0[2], g0[1]], [g0[2], 0, -g0[0]], [-g0[1], g0[0], 0]])
+    e1 = _unit(np.cross(g0, [1.0, 0.0, 0.0] if abs(g0[0]) < 0.9 else [0.0, 1.0, 0.0])[None, :])[0]
+    e2 = np.cross(g0, e1)
+    return np.concatenate([np.einsum("nij,j->ni", P, e1)[:, :, None], np.einsum("nij,j->ni", P, e2)[:, :, None],
+                           -np.einsum("nij,jk,nkl->nil", P, K, S) * typical[:3],
+                           -np.einsum("nij,jk,nkl->nil", P, K, T) * typical[3:]], axis=2)
 
 
 def _long_run_variance(residual, block):
@@ -318,10 +328,6 @@ def _error_estimate(residual, frames, dt):
     mean = world.mean(axis=0)
     filtered = np.fft.irfft(np.fft.rfft(world - mean, 2 * n, axis=0) * response[:, None], 2 * n, axis=0)[:n] + mean
     return np.einsum("nij,nj->ni", frames, filtered)
-
-
-def _smooth_rows(X, width):
-    return np.column_stack([_smooth(X[:, k], width) for k in range(X.shape[1])])
 
 
 def _smooth(x, width):
@@ -372,7 +378,7 @@ def vertical(samples, gyro_consistent=None):
         if t[b - 1] - t[a] < MIN_STRETCH_SECONDS:
             continue
         part = slice(a, b)
-        calibrated, calibration = _calibrate_gyro(t[part], raw[part], gyro[part], still[part])
+        calibrated, calibration = _calibrate_gyro(t[part], raw[part], gyro[part])
         if calibration is not None:
             fitted = calibration[0]
             if np.max(np.abs(fitted[:3])) > GYRO_BIAS_TYPICAL / 2 or np.max(np.abs(fitted[3:])) > GYRO_SCALE_TYPICAL / 2:
@@ -383,8 +389,8 @@ def vertical(samples, gyro_consistent=None):
             blocks.append((a, b, calibration[1]))
             covs.append(calibration[2])
         trusted[part] = True
-    sigma[still & trusted] = np.minimum(sigma[still & trusted], _still_sigma(raw, still & trusted, t)) \
-        if np.any(still & trusted) else sigma[still & trusted]
+    if np.any(still & trusted):
+        sigma[still & trusted] = np.minimum(sigma[still & trusted], _still_sigma(raw, still & trusted, t))
     shared = None
     if blocks:
         k = 8 * len(blocks)
@@ -400,9 +406,10 @@ def vertical(samples, gyro_consistent=None):
 
 def _fuse(t, accel, raw, gyro, still):
     """(down, estimated error, 1-sigma tilt error) of the forward-backward complementary filter."""
-    steps = _steps(t, gyro, 1.0)
+    steps = _steps(t, gyro)
     frames = _frames(steps)
-    dt = np.concatenate([[np.median(np.diff(t))], np.diff(t)])
+    step = float(np.median(np.diff(t)))
+    dt = np.concatenate([[step], np.diff(t)])
     a = np.linalg.norm(accel, axis=1)
     g = float(np.median(a))
     # the accelerometer is trusted less the more it reads off g (the hand pushing), more when still
@@ -414,8 +421,7 @@ def _fuse(t, accel, raw, gyro, still):
     forward = _pass(t, raw, steps, gain, initial=frames[0] @ g0)
     backward = _pass(t, raw, steps, gain, reverse=True, initial=frames[-1] @ g0)
     down = _unit(forward + backward)
-    error = _error_estimate(raw - down, frames, float(np.median(np.diff(t))))
-    step = float(np.median(np.diff(t)))
+    error = _error_estimate(raw - down, frames, step)
     width = max(1, int(round(FILTER_SECONDS / step)))
     # what integrating at the sample rate leaves (third order in the turn per sample), carried over
     # the filter's time constant; measured against the exact attitude, 0.44 deg in 10 s at 300 deg/s
