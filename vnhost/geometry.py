@@ -4,6 +4,7 @@ The attitude R turns body vectors into the North-East-Down frame; quaternions ar
 scalar last as the device prints them.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -78,9 +79,11 @@ def compose(C23, B23, C47, B47):
     return C47 @ C23, np.asarray(B23, float) + np.linalg.solve(C23, np.asarray(B47, float))
 
 
+@functools.lru_cache(maxsize=None)
 def attitude_grid(yaw_step=30.0, pitch_limit=60.0, pitch_step=30.0, roll_step=45.0):
     """A grid of attitudes: (rotations N x 3 x 3, tilts N x 3 x 3, yaws N radians), the tilt being the
-    rotation without its yaw (roll and pitch only), for tilt-compensated headings."""
+    rotation without its yaw (roll and pitch only), for tilt-compensated headings. Made once per set
+    of steps and shared (read it, do not write to it)."""
     rotations, tilts, yaws = [], [], []
     for yaw in np.radians(np.arange(0.0, 360.0, yaw_step)):
         for pitch in np.radians(np.arange(-pitch_limit, pitch_limit + 1e-9, pitch_step)):

@@ -15,28 +15,18 @@ from collections import namedtuple
 import numpy as np
 
 from ..geometry import attitude_grid, headings
-
-PREDICTION_SIGMAS = 2.0     # as the host fit's prediction: 2 sigma, worst attitude
+from ..solver.fit import PREDICTION_SIGMAS
 
 #: source: "host", "onboard" or "onboard+gravity"; C, B for the raw field; predicted: degrees;
 #: rotation_cov: the mean square error of the rotation left in C (rad^2); why: a sentence.
 Candidate = namedtuple("Candidate", "source C B predicted rotation_cov why")
-
-_GRID = []
-
-
-def _grid():
-    if not _GRID:
-        _GRID.extend(attitude_grid())
-    return _GRID
-
 
 def heading_differences(a, b, dip_deg):
     """Heading difference (degrees) between raw-frame solutions ``a`` and ``b`` at each attitude of
     the grid, the field being what ``b`` says it is."""
     Ca, Ba = (np.asarray(x, float) for x in a)
     Cb, Bb = (np.asarray(x, float) for x in b)
-    rotations, tilts, _ = _grid()
+    rotations, tilts, _ = attitude_grid()
     I = math.radians(dip_deg)
     field = np.einsum("nji,j->ni", rotations, np.array([math.cos(I), 0.0, math.sin(I)]))
     raw = field @ np.linalg.inv(Cb).T + Bb

@@ -31,7 +31,8 @@ from ..errors import (ConfigError, DeviceError, NoDeviceError, NotEnoughDataErro
 from ..registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
                          FirmwareVersion, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, ModelNumber, SerialNumber)
-from ..geometry import compose, rotation_vector_of
+from ..geometry import compose
+from ..solver.fit import PREDICTION_SIGMAS
 from .backup import BACKED_UP, backup_data, restore_plan, same
 from .choice import choose
 
@@ -224,7 +225,7 @@ class Calibration:
     def _forget_collection(self):
         self.samples, self.reg47_history = [], []
         self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
-        self.predicted, self.host, self._host_first, self._last_fit = math.inf, None, False, -math.inf
+        self.predicted, self.host, self._last_fit = math.inf, None, -math.inf
 
     def step(self, now, reply=None, samples=None, answer=None):
         if self.phase == "done":
@@ -441,7 +442,7 @@ class Calibration:
             self.host = fit(data, robust=final)
             sigma = self.host.heading_sigma(len(data) / max(everything, 1)) if step > 1 else \
                 self.host.heading_sigma_deg
-            self.predicted = 2.0 * float(np.max(sigma))
+            self.predicted = PREDICTION_SIGMAS * float(np.max(sigma))
             if self._centre is None and self.host.model >= 9:
                 self._centre = np.array(self.host.B)
             centre = self.host.B if self._centre is None else self._centre
@@ -477,12 +478,11 @@ class Calibration:
 
     def _vertical_limits(self):
         """The prediction misses the target mostly because of the rotation's (the vertical's) part."""
-        if self.predicted <= TARGET_PREDICTED_DEG or self.host.rotation_cov is None:
+        if self.predicted <= TARGET_PREDICTED_DEG:
             return False
-        W, R0, dip = self.host.basis
-        from ..solver.fit import heading_sigma_deg
-        rotation_only = heading_sigma_deg(("rot_x", "rot_y", "rot_z"), self.host.rotation_cov, W, R0, dip)
-        return 2.0 * float(np.max(rotation_only)) > 0.7 * self.predicted
+        from ..solver.fit import rotation_heading_sigma_deg
+        rotation_only = rotation_heading_sigma_deg(self.host.rotation_cov, self.host.basis[2])
+        return PREDICTION_SIGMAS * float(np.max(rotation_only)) > 0.7 * self.predicted
 
     def _reg47_stable(self, now):
         """Register 47 has moved less than REG47_TOLERANCE since a reading at least
@@ -559,7 +559,8 @@ class Calibration:
             self._frame_raw(self.host.C, self.host.B)
         aligned = self.host.alignment or {}
         if aligned.get("implausible"):
-            raise Failure("rotation_implausible", next(n for n in self.host.notes if "a fault of" in n))
+            from ..solver.fit import rotation_note
+            raise Failure("rotation_implausible", rotation_note(aligned))
         self._last_candidates = self._candidates(raw_data)
         best, reason = choose(self._last_candidates, self.options.source)
         if best is None:
@@ -575,9 +576,9 @@ class Calibration:
 
     def _candidates(self, raw_data):
         """The solutions that may be written, each with the heading error it is predicted to leave."""
-        from ..solver.align import SIGNIFICANCE, align
+        from ..solver.align import SIGNIFICANCE, align, left_in
         from .choice import Candidate, predicted
-        host, dip = self.host, self.host.dip_deg if self.host.dip_deg is not None else 60.0
+        host, dip = self.host, self.host.basis[2]      # the dip its prediction was taken at
         out = []
         problem = self._invalid(self.host_raw, raw_data)
         if problem:
@@ -599,12 +600,10 @@ class Calibration:
             return out
         C, B = self.onboard_raw
         a = align(C, B, raw_data) if raw_data.accel is not None else None
-        rotation = np.array(a["rotation"]) if a and a["observable"] else np.eye(3)
-        mse = np.array(a["covariance"]) + np.outer(*(2 * [rotation_vector_of(rotation)])) if a and a["observable"] \
-            else host.rotation_cov
-        out.append(Candidate("onboard", C, B, predicted((C, B), self.host_raw, host.heading_sigma_deg, dip), mse, ""))
+        out.append(Candidate("onboard", C, B, predicted((C, B), self.host_raw, host.heading_sigma_deg, dip),
+                             left_in(a), ""))
         if a and a["compose"]:
-            C2 = rotation @ C
+            C2 = np.array(a["rotation"]) @ C
             out.append(Candidate("onboard+gravity", C2, B, predicted((C2, B), self.host_raw, host.heading_sigma_deg, dip),
                                  np.array(a["covariance"]),
                                  "the alignment with gravity found a rotation of {:.2f} deg ({:.1f} sigma, at least {:.0f}) "

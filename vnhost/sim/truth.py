@@ -10,14 +10,9 @@ import numpy as np
 
 from ..geometry import attitude_grid, compose, headings
 
-_GRID = []
-
-
 def _grid():
     """The attitudes errors are measured over (rotations, tilts, yaws), made on first use."""
-    if not _GRID:
-        _GRID.extend(attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0))
-    return _GRID
+    return attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0)
 
 
 def effective(reg23, reg44, reg47, generation):

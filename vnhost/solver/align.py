@@ -110,6 +110,20 @@ def align(C, B, samples, vert=None):
     return _dips(out, C, B, X, down, Q)
 
 
+def left_in(aligned):
+    """The mean square error (rad^2) of a rotation found but not composed: the estimate's square plus
+    its variance. Where none could be measured, ``unmeasured()``."""
+    if not aligned or not aligned["observable"]:
+        return unmeasured()
+    theta = rotation_vector_of(aligned["rotation"])
+    return np.array(aligned["covariance"]) + np.outer(theta, theta)
+
+
+def unmeasured():
+    """What nothing measured may hold: a plausible rotation, up to MAX_ROTATION_DEG (3 sigma)."""
+    return np.eye(3) * math.radians(MAX_ROTATION_DEG / 3.0) ** 2
+
+
 def _looks(C, B, samples, vert):
     """The samples the rotation is fitted to: (field, down, tilt sigma, times, weight). Still moments,
     where they alone give the vertical, are averaged to one look each."""

@@ -28,7 +28,7 @@ from ..errors import NotEnoughDataError, RejectedError
 from . import align as alignment
 from .vertical import vertical as find_vertical
 from .coverage import AXES, coverage, directions, plane_axis
-from ..geometry import attitude_grid, rotation_vector_of
+from ..geometry import attitude_grid
 from .ellipsoid import PARAMETERS, algebraic_seed, geometric_fit, parameters, residuals
 
 MIN_SAMPLES = 12                 # below this no model is worth fitting
@@ -77,7 +77,7 @@ class Solution:
         rotation's part is not scaled: its error is the vertical's, correlated over seconds, and
         more samples from the same seconds do not shrink it."""
         cov = np.array(self.covariance, float)
-        k = len(self.parameters) - 3 if self.parameters[-1] == "rot_z" else len(self.parameters)
+        k = len(self.parameters) - 3             # the last three are the rotation's
         cov[:k, :] *= math.sqrt(noise_scale)
         cov[:, :k] *= math.sqrt(noise_scale)
         W, R0, dip = self.basis
@@ -250,40 +250,31 @@ def fit(samples, model="auto", dip_deg=None, robust=True):
     result_model = m
     aligned = None
     dip = dip_deg
+    rotation_cov = alignment.unmeasured()   # unless the alignment with gravity measures it
     if data.accel is not None:
         # the vertical from every sample (the magnetometer's outliers are no gap in the gyro's record)
-        vert = find_vertical(samples).subset(keep) if samples.accel is not None else None
-        aligned = alignment.align(C, b, data, vert)
+        aligned = alignment.align(C, b, data, find_vertical(samples).subset(keep))
         dip = aligned["dip_deg_after"] if dip is None else dip
         if model in ("auto", 12, "12") and m == 9 and aligned["observable"]:
-            theta = rotation_vector_of(aligned["rotation"])
-            rot_cov = np.array(aligned["covariance"])
             if aligned["compose"]:
                 C = np.array(aligned["rotation"]) @ C
                 result_model = 12
-            else:
-                # left out, the rotation is an error of its own: its mean square is the estimate's
-                # square plus its variance
-                rot_cov = rot_cov + np.outer(theta, theta)
-                notes.append(_rotation_note(aligned))
-            cov = _block(cov, rot_cov)
-            names = tuple(names) + ("rot_x", "rot_y", "rot_z")
+                rotation_cov = np.array(aligned["covariance"])
+            else:   # left out, the rotation is an error of its own
+                rotation_cov = alignment.left_in(aligned)
+                notes.append(rotation_note(aligned))
         elif aligned and not aligned["observable"]:
             notes.append(aligned["reason"])
         if model in (12, "12") and result_model != 12:
             raise RejectedError("model 12 is not supported: " + (
-                (aligned["reason"] or _rotation_note(aligned)) if m == 9 else "the symmetric fit (9) is not supported"))
+                (aligned["reason"] or rotation_note(aligned)) if m == 9 else "the symmetric fit (9) is not supported"))
     elif model in (12, "12"):
         raise RejectedError("model 12 needs accelerometer columns (ax ay az) in the data")
     else:
         notes.append("no accelerometer data: the rotation between the magnetometer and the vertical is unknown, "
                      "so heading may be off even when the norm is perfect")
-    rotation_cov = np.array(cov[-3:, -3:]) if names[-1] == "rot_z" else None
-    if rotation_cov is None:
-        # nothing measured the rotation: a plausible one (up to MAX_ROTATION_DEG) may be in there
-        rotation_cov = np.eye(3) * math.radians(alignment.MAX_ROTATION_DEG / 3.0) ** 2
-        cov = _block(cov, rotation_cov)
-        names = tuple(names) + ("rot_x", "rot_y", "rot_z")
+    cov = _block(cov, rotation_cov)
+    names = tuple(names) + ("rot_x", "rot_y", "rot_z")
     prediction_dip = DEFAULT_DIP_DEG if dip is None else dip
     sigma = heading_sigma_deg(names, cov, W, R0, prediction_dip)
     predicted = PREDICTION_SIGMAS * float(np.max(sigma))
@@ -296,7 +287,8 @@ def fit(samples, model="auto", dip_deg=None, robust=True):
         notes=notes, rotation_cov=rotation_cov, heading_sigma_deg=sigma, basis=(W, R0, prediction_dip))
 
 
-def _rotation_note(aligned):
+def rotation_note(aligned):
+    """A sentence on a rotation the alignment with gravity found and that was not composed."""
     if aligned["implausible"]:
         return ("the alignment with gravity found a rotation of {:.1f} deg ({:.0f} sigma), more than a "
                 "magnetometer's misalignment and soft iron make ({} deg): a fault of the data or the sensor; "
@@ -319,9 +311,6 @@ def _block(a, b):
     return out
 
 
-_GRID = None
-
-
 def predicted_heading_error(names, cov, W, R0, dip_deg):
     """PREDICTION_SIGMAS times the heading error's standard deviation, at the worst attitude of a grid."""
     return PREDICTION_SIGMAS * float(np.max(heading_sigma_deg(names, cov, W, R0, dip_deg)))
@@ -329,10 +318,7 @@ def predicted_heading_error(names, cov, W, R0, dip_deg):
 
 def heading_sigma_deg(names, cov, W, R0, dip_deg):
     """The heading error's standard deviation (degrees) at each attitude of ``geometry.attitude_grid``."""
-    global _GRID
-    if _GRID is None:
-        _GRID = attitude_grid()
-    rotations, tilts, _ = _GRID
+    rotations, tilts, _ = attitude_grid()
     I = math.radians(dip_deg)
     f = np.array([math.cos(I), 0.0, math.sin(I)])
     m = R0 * np.einsum("aji,j->ai", rotations, f)          # the compensated field at each attitude
@@ -359,6 +345,11 @@ def heading_sigma_deg(names, cov, W, R0, dip_deg):
     G = np.column_stack(columns)
     variance = np.einsum("ap,pq,aq->a", G, cov, G)
     return np.degrees(np.sqrt(np.maximum(variance, 0.0)))
+
+
+def rotation_heading_sigma_deg(rotation_cov, dip_deg):
+    """The heading error's standard deviation (degrees) at each attitude from the rotation alone."""
+    return heading_sigma_deg(("rot_x", "rot_y", "rot_z"), np.asarray(rotation_cov), np.eye(3), 1.0, dip_deg)
 
 
 def planar_offsets(samples, C0, B0):

@@ -66,9 +66,8 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
     if rotation_cov is not None:
         # what the norm sees (a residual hard and soft iron) and what it cannot (the rotation) are
         # independent errors: their bounds add in quadrature
-        from .fit import predicted_heading_error
-        rotation = predicted_heading_error(("rot_x", "rot_y", "rot_z"), np.asarray(rotation_cov), np.eye(3), 1.0,
-                                           dip_for_bound)
+        from .fit import PREDICTION_SIGMAS, rotation_heading_sigma_deg
+        rotation = PREDICTION_SIGMAS * float(np.max(rotation_heading_sigma_deg(rotation_cov, dip_for_bound)))
         bound = math.hypot(bound, rotation)
     out["heading_error_bound_deg"] = bound
     out["max_norm_variation_pct"] = max_norm_variation
