@@ -226,6 +226,8 @@ class Calibration:
         self.samples, self.reg47_history = [], []
         self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
         self.predicted, self.host, self._last_fit = math.inf, None, -math.inf
+        # what was seen before the reset is not in the samples any more: the bins start again too
+        self._bins_seen[:], self._cells_seen[:], self._centre = False, False, None
 
     def step(self, now, reply=None, samples=None, answer=None):
         if self.phase == "done":
