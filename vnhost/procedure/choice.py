@@ -6,7 +6,8 @@ the vertical's error included), so any other solution's error is at most its hea
 from the host fit plus that: the prediction of a candidate is the worst over attitudes of
 ``|difference| + PREDICTION_SIGMAS sigma``, which for the host fit itself is its own prediction.
 With ``--source auto`` the candidate with the smallest prediction is written, whichever was ready
-first; ``onboard`` and ``host`` restrict the choice. Pure functions, no I/O.
+first; ``onboard`` and ``host`` restrict the choice. Also what the report says of the choice: the
+alignment behind it, and why a candidate too uncertain is not written. Pure functions, no I/O.
 """
 
 import math
@@ -56,3 +57,31 @@ def choose(candidates, source="auto"):
     if best.why:
         reason += "; " + best.why
     return best, reason
+
+
+def alignment_report(aligned, composed):
+    """The report's ``alignment``: the rotation found, whether it was composed, and the vertical's
+    summary (the gyro check, the still moments), from a solver alignment dict; None without one."""
+    if not aligned:
+        return None
+    vertical = aligned.get("vertical") or {}
+    return {"rotation_deg": aligned.get("rotation_deg"), "sigma_deg": aligned.get("sigma_deg"),
+            "significance": aligned.get("significance"), "composed": bool(composed),
+            "implausible": bool(aligned.get("implausible")), "observable": bool(aligned.get("observable")),
+            "gyro_consistent": vertical.get("gyro_consistent"), "gyro_scale": vertical.get("gyro_scale"),
+            "vertical_source": vertical.get("source"), "still_moments": vertical.get("still_moments"),
+            "tilt_sigma_deg": vertical.get("tilt_sigma_deg")}
+
+
+def uncertain(best, alignment, limit):
+    """Why ``best`` is not written: its prediction is over ``limit`` degrees, and what limited it."""
+    a = alignment or {}
+    why = []
+    if a.get("gyro_consistent") is False:
+        why.append("the gyro disagrees with the accelerometer (it turns the vertical {} times as far), so the "
+                   "vertical came from {} still moments only".format(a.get("gyro_scale"), a.get("still_moments")))
+    elif a.get("observable") is False:
+        why.append("the rotation between magnetometer and vertical could not be seen")
+    return ("the best solution ({}) is predicted to leave up to {:.2f} deg of heading error (limit {} deg){}: "
+            "nothing was applied; turn the device through more attitudes, holding it still for a second at "
+            "six or more of them".format(best.source, best.predicted, limit, "; " + "; ".join(why) if why else ""))

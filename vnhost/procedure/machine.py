@@ -34,7 +34,7 @@ from ..registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutp
 from ..geometry import compose
 from ..solver.fit import PREDICTION_SIGMAS
 from .backup import BACKED_UP, backup_data, restore_plan, same
-from .choice import choose
+from .choice import alignment_report, choose, uncertain
 
 # ---- acceptance limits, with their physical meaning ---------------------------------------------
 MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
@@ -571,7 +571,8 @@ class Calibration:
         self._rotation_cov, self.predicted = best.rotation_cov, best.predicted
         self.predictions = {c.source: c.predicted for c in self._last_candidates}
         if best.predicted > self.options.max_predicted:
-            raise Failure("heading_uncertain", self._uncertain(best), NotEnoughDataError)
+            raise Failure("heading_uncertain", uncertain(best, self.alignment, self.options.max_predicted),
+                          NotEnoughDataError)
         if self.options.dry_run:
             return self._dry_run_done(now, raw_data)
         return self._apply(now)
@@ -588,7 +589,7 @@ class Calibration:
         else:
             out.append(Candidate("host", *self.host_raw, host.predicted_heading_error_deg, host.rotation_cov,
                                  "; ".join(n for n in host.notes if "alignment with gravity" in n)))
-        self.alignment = self._alignment_report(host.alignment, host.model == 12)
+        self.alignment = alignment_report(host.alignment, host.model == 12)
         self.notes.extend((host.alignment or {}).get("notes", []))
         if self.onboard_raw is None:
             return out
@@ -612,31 +613,6 @@ class Calibration:
                                  "left in the on-board solution, composed onto it".format(
                                      a["rotation_deg"], a["significance"], SIGNIFICANCE)))
         return out
-
-    @staticmethod
-    def _alignment_report(aligned, composed):
-        if not aligned:
-            return None
-        vertical = aligned.get("vertical") or {}
-        return {"rotation_deg": aligned.get("rotation_deg"), "sigma_deg": aligned.get("sigma_deg"),
-                "significance": aligned.get("significance"), "composed": bool(composed),
-                "implausible": bool(aligned.get("implausible")), "observable": bool(aligned.get("observable")),
-                "gyro_consistent": vertical.get("gyro_consistent"), "gyro_scale": vertical.get("gyro_scale"),
-                "vertical_source": vertical.get("source"), "still_moments": vertical.get("still_moments"),
-                "tilt_sigma_deg": vertical.get("tilt_sigma_deg")}
-
-    def _uncertain(self, best):
-        a = self.alignment or {}
-        why = []
-        if a.get("gyro_consistent") is False:
-            why.append("the gyro disagrees with the accelerometer (it turns the vertical {} times as far), so the "
-                       "vertical came from {} still moments only".format(a.get("gyro_scale"), a.get("still_moments")))
-        elif a.get("observable") is False:
-            why.append("the rotation between magnetometer and vertical could not be seen")
-        return ("the best solution ({}) is predicted to leave up to {:.2f} deg of heading error (limit {} deg){}: "
-                "nothing was applied; turn the device through more attitudes, holding it still for a second at "
-                "six or more of them".format(best.source, best.predicted, self.options.max_predicted,
-                                             "; " + "; ".join(why) if why else ""))
 
     def _dry_run_done(self, now, raw_data):
         """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
