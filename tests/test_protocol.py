@@ -200,3 +200,22 @@ def test_frame_parse_round_trip(cmd, fields, kind):
 def test_format_float_round_trips_within_its_resolution(x):
     text = format_float(x)
     assert abs(parse_float(text) - x) <= field_resolution(text) + 1e-12
+
+
+def test_which_async_types_carry_the_magnetometer():
+    from vnhost.protocol import (ASYNC_LAYOUT, ASYNC_TYPES, COMPENSATED_MAG_TYPES, MAG_ACCEL_TYPES,
+                                 UNCOMPENSATED_MAG_TYPES, async_types)
+    assert MAG_ACCEL_TYPES == {8, 13, 14, 19} == async_types("mag", "accel")
+    assert COMPENSATED_MAG_TYPES == {8, 10, 13, 14} and UNCOMPENSATED_MAG_TYPES == {19}
+    assert async_types("ypr") == {1, 14}
+    for ador in async_types("mag"):
+        assert "mag" in dict(ASYNC_LAYOUT[ASYNC_TYPES[ador]])
+
+
+def test_a_device_error_reads_once_however_it_is_rebuilt():
+    import pickle
+    from vnhost.errors import DeviceError
+    error = DeviceError(8, "$VNRRG,99*7B")
+    text = "device error 8 (invalid register) in reply to $VNRRG,99*7B"
+    for again in (error, DeviceError(str(error)), pickle.loads(pickle.dumps(error))):
+        assert str(again) == text and again.code == 8

@@ -2,8 +2,10 @@
 
 Library code raises these and nothing else for expected failures; the CLI alone maps them to exit
 codes (see ``vnhost.cli.EXIT_CODES``). Each class names a kind of failure a caller may want to
-handle differently, not a place in the code.
+handle differently, not a place in the code. Every class can be built from its message alone.
 """
+
+import re
 
 
 class VnhostError(Exception):
@@ -66,6 +68,13 @@ class DeviceError(ProtocolError):
     }
 
     def __init__(self, code, request=""):
+        if isinstance(code, str):
+            # Built again from its own text, as every class of the family can be (``kind(message)``,
+            # unpickling): keep the text once and recover the code from it.
+            match = re.match(r"device error (\d+)", code)
+            self.code, self.request = (int(match.group(1)) if match else None), request
+            super().__init__(code)
+            return
         self.code = code
         self.request = request
         meaning = self.MEANINGS.get(code, "unknown error")

@@ -251,6 +251,21 @@ ASYNC_LAYOUT = {
     "IMU": (("mag", 3), ("accel", 3), ("gyro", 3), ("temp", 1), ("pressure", 1)),
 }
 
+
+def async_types(*groups):
+    """The ADOR numbers (register 6) whose lines carry every group named:
+    ``async_types("mag", "accel")`` is {8, 13, 14, 19} (VNQMR, VNMAR, VNYMR, VNIMU)."""
+    return frozenset(ador for ador, header in ASYNC_TYPES.items()
+                     if header and all(g in dict(ASYNC_LAYOUT[header]) for g in groups))
+
+
+#: Types whose lines carry the magnetometer and the accelerometer: what collecting samples needs.
+MAG_ACCEL_TYPES = async_types("mag", "accel")
+#: Types whose "mag" skips the device's compensation (the spec's table: VNIMU, "uncompensated mag").
+UNCOMPENSATED_MAG_TYPES = frozenset(ador for ador, header in ASYNC_TYPES.items() if header == "IMU")
+#: Types whose "mag" is the compensated field the device's users see: {8, 10, 13, 14}.
+COMPENSATED_MAG_TYPES = async_types("mag") - UNCOMPENSATED_MAG_TYPES
+
 _EXTRA = re.compile(r"[TS][0-9A-Fa-f]+\Z")
 _LAYOUT_SIZE = {cmd: sum(n for _, n in layout) for cmd, layout in ASYNC_LAYOUT.items()}
 
@@ -265,10 +280,11 @@ def _numbers(fields):
         pass
     return [parse_float(f) for f in fields]
 
+
 AsyncMessage = namedtuple("AsyncMessage", "kind values time")
 AsyncMessage.__doc__ = """An asynchronous output line: ``kind`` is its header ('YMR'), ``values`` a
 dict of tuples by group ('mag', 'accel', ...; 'temp' and 'pressure' are floats; VNIMU's 'mag' is
-uncompensated), ``time`` when it was received on the reader's clock (None if unknown)."""
+uncompensated, see UNCOMPENSATED_MAG_TYPES), ``time`` when it was received on the reader's clock (None if unknown)."""
 
 
 def parse_async(packet, time=None):
@@ -290,14 +306,5 @@ def parse_async(packet, time=None):
     i = 0
     for name, n in layout:
         values[name] = numbers[i] if n == 1 else tuple(numbers[i:i + n])
-        i += n
-    return AsyncMessage(packet.cmd, values, time)
-    expected = sum(n for _, n in layout)
-    if len(fields) != expected:
-        raise ParseError("VN{} has {} fields, expected {}".format(packet.cmd, len(fields), expected))
-    i = 0
-    for name, n in layout:
-        group = tuple(parse_float(f) for f in fields[i:i + n])
-        values[name] = group[0] if n == 1 else group
         i += n
     return AsyncMessage(packet.cmd, values, time)
