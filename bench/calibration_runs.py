@@ -29,7 +29,7 @@ def runs(quick=False):
                     with Device.open("vnsim://?speed=max&seed={}&motion={}".format(seed, motion)) as device:
                         runner = Runner(device, Options(persist=False), backups)
                         report = runner.run()
-                        truth = device.port.sim.truth
+                        truth = device.serial.sim.truth
                     out.append({"motion": motion, "seed": seed, "report": report, "truth": truth,
                                 "collected": runner.machine.collected,
                                 "collect_seconds": report["phase_seconds"].get("collect")})

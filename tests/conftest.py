@@ -42,7 +42,7 @@ def backend(request):
         if request.param == "inproc":
             options.setdefault("speed", "max")
             device = Device.open(_url(options))
-            engine = device.port.sim
+            engine = device.serial.sim
         else:
             path, engine = stack.enter_context(pty_simulator(**options))
             device = Device.open(path)

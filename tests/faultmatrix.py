@@ -91,7 +91,7 @@ def _dead_pid():
 def next_command(device, state):
     """The device back (plugged in again, answering), then what the next vnhost command on it does
     first: complete the journal of the (now dead) process. Returns the journal's lines."""
-    engine = device.port.sim
+    engine = device.serial.sim
     if engine.closed or engine._silent:
         engine.closed = engine._silent = False
         engine._replug_until = None
@@ -122,7 +122,7 @@ def _open(seed, **options):
 
 def run_case(phase, fault, seed=21, **options):
     device = _open(seed, **options)
-    engine = device.port.sim
+    engine = device.serial.sim
     state = tempfile.mkdtemp()
     before = output_map(engine)
     flash_before = {k: list(v) for k, v in engine.flash.items()}
@@ -162,7 +162,7 @@ def run_killed_after_wnv(seed=21):
     """``kill -9`` once WNV is done, before the process has cleared its journal: the next command
     recognises the run as finished and leaves the calibration in place."""
     device = _open(seed)
-    engine = device.port.sim
+    engine = device.serial.sim
     state = tempfile.mkdtemp()
     runner = Runner(device, Options(), os.path.join(state, "backups"), Inject(engine, "done", "kill"),
                     journal=Journal(state))
@@ -208,7 +208,7 @@ def run_command(command, fault, seed=21):
     writes nothing, as collection begins); classified like ``run_case``. The dry run is on firmware
     3.x (HSIMode off), where the output it listens to is fixed and can be judged."""
     device = _open(seed, motion_start=0, **({"profile": "fw3"} if command == "dry run" else {}))
-    engine = device.port.sim
+    engine = device.serial.sim
     state = tempfile.mkdtemp()
     journal = Journal(state)
     backup_path = None

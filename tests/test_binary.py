@@ -109,7 +109,7 @@ def test_the_measurement_registers_other_clients_read_are_answered():
 ])
 def test_calibrate_on_a_device_set_up_for_binary_output(query, stream):
     device = Device.open("vnsim://?speed=max&seed=3&" + query)
-    engine = device.port.sim
+    engine = device.serial.sim
     found = {k: list(engine.regs[k]) for k in (6, 7, 75, 76, 77)}
     runner = Runner(device, Options(), tempfile.mkdtemp())
     report = runner.run()

@@ -177,14 +177,14 @@ def test_hsi_output_meanings_per_generation():
 def test_a_stale_pid_file_never_blocks_and_the_holder_is_named():
     import os
     from conftest import pty_simulator
-    from vnhost.device import _pid_file
+    from vnhost.port import pid_file
     from vnhost.errors import PortBusyError
     with pty_simulator() as (path, _):
-        with open(_pid_file(path), "w") as f:
+        with open(pid_file(path), "w") as f:
             f.write("999999 vnhost calibrate\n")       # a holder long gone
         with Device.open(path):
-            assert open(_pid_file(path)).read().startswith(str(os.getpid()))
+            assert open(pid_file(path)).read().startswith(str(os.getpid()))
             with pytest.raises(PortBusyError) as info:
                 Device.open(path)
             assert "process {}".format(os.getpid()) in str(info.value)
-        assert not os.path.exists(_pid_file(path))
+        assert not os.path.exists(pid_file(path))

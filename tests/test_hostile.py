@@ -88,7 +88,7 @@ def test_bad_option_values_are_usage_errors(args, values, capsys):
 
 def test_a_second_signal_during_rollback_changes_nothing():
     device = Device.open("vnsim://?speed=max&seed=13")
-    engine = device.port.sim
+    engine = device.serial.sim
     before = effective(engine.regs[23], engine.regs[44], engine.regs[47], engine.generation)
 
     class Twice(Quiet):

@@ -63,7 +63,7 @@ def test_check_polls_register_20_when_the_stream_carries_no_magnetometer():
     from vnhost.registers import AsyncDataOutputType
     with Device.open(CALIBRATED) as device:
         device.write_register(AsyncDataOutputType(1))   # VNYPR: no magnetometer
-        device.port.sim.received.clear()
+        device.serial.sim.received.clear()
         report = check(device, 20.0)
     assert report["status"] == "healthy" and "polling register 20" in report["source"]
     assert report["samples"] >= 100
@@ -402,7 +402,7 @@ def test_calibrate_ended_at_once_refuses_to_solve_and_restores(tmp_path):
         def enter_pressed(self):
             return self.collecting
     with Device.open("vnsim://?speed=max&seed=4") as device:
-        engine = device.port.sim
+        engine = device.serial.sim
         before = {k: list(engine.regs[k]) for k in (23, 44)}
         report = calibrate(device, Options(interactive=True, confirm=True), str(tmp_path), EnterAtOnce())
         after = {k: list(engine.regs[k]) for k in (23, 44)}

@@ -38,7 +38,7 @@ def run(device, **options):
 def test_tumble_calibration_leaves_under_half_a_degree(profile, estimator):
     device = open_sim(profile=profile, estimator=estimator, seed=3)
     report = run(device)
-    engine = device.port.sim
+    engine = device.serial.sim
     assert report["status"] == "passed", report
     assert report["applied"] and report["persisted"]
     truth = engine.truth_report()
@@ -53,7 +53,7 @@ def test_tumble_calibration_leaves_under_half_a_degree(profile, estimator):
 @pytest.mark.parametrize("estimator", ["magnetometer", "gravity"])
 def test_with_a_prior_register_23_the_result_is_composed(estimator):
     device = open_sim(estimator=estimator, seed=5)
-    engine = device.port.sim
+    engine = device.serial.sim
     C_true, B_true = engine.truth.true_solution
     engine.regs[23] = [1.04, 0.02, 0, 0.02, 0.97, 0, 0, 0, 1.01] + list(B_true * 0.6)
     engine.flash[23] = list(engine.regs[23])
@@ -81,7 +81,7 @@ def test_report_fields():
 
 def test_planar_motion_is_refused_and_the_output_restored():
     device = open_sim(motion="planar", seed=1)
-    engine = device.port.sim
+    engine = device.serial.sim
     before = output_map(engine)
     report = run(device, timeout=40)
     assert report["status"] == "failed" and report["reason"] == "planar_motion"
@@ -94,14 +94,14 @@ def test_planar_motion_with_offsets_only_calibrates_the_hard_iron_in_the_plane()
     device = open_sim(motion="planar", seed=1, soft_iron="1,0,0,0,1,0,0,0,1", hard_iron="0.1,-0.15,0.05")
     report = run(device, timeout=30, allow_offsets_only=True, max_dip_spread=90)
     assert report["source"] == "host-offsets"
-    engine = device.port.sim
+    engine = device.serial.sim
     B = np.array(engine.regs[23][9:])
     assert abs(B[0] - 0.1) < 0.01 and abs(B[1] + 0.15) < 0.01
 
 
 def test_dry_run_writes_nothing():
     device = open_sim(seed=2, motion_start="0")
-    engine = device.port.sim
+    engine = device.serial.sim
     report = run(device, dry_run=True, timeout=30)
     assert report["dry_run"] and not report["applied"] and report["backup"] is None
     assert report["host_solution"] is not None and report["predicted_heading_error_deg"] is not None
@@ -135,7 +135,7 @@ class Interrupt(Quiet):
 @pytest.mark.parametrize("how", ["signal", "error"])
 def test_interruption_in_every_phase_leaves_the_output_as_it_was(phase, how):
     device = open_sim(seed=4)
-    engine = device.port.sim
+    engine = device.serial.sim
     before = output_map(engine)
     flash_before = {k: list(v) for k, v in engine.flash.items()}
     box = []
@@ -205,7 +205,7 @@ def test_the_machine_stepped_by_hand_from_a_host_loop():
 
 def test_a_device_error_mid_run_rolls_back_and_says_why():
     device = open_sim(seed=8, err_rate="0.0")
-    engine = device.port.sim
+    engine = device.serial.sim
     before = output_map(engine)
     original = device.write_register
     calls = []
@@ -225,7 +225,7 @@ def test_a_device_error_mid_run_rolls_back_and_says_why():
 def test_verification_failure_restores_and_never_persists():
     # steel nearby: a field gradient no hard/soft iron can remove
     device = open_sim(seed=9, gradient="3")
-    engine = device.port.sim
+    engine = device.serial.sim
     before = output_map(engine)
     report = run(device, timeout=40)
     assert report["status"] == "failed"
@@ -240,14 +240,14 @@ def test_sources_onboard_and_host():
         device = open_sim(seed=10, estimator="gravity")
         report = run(device, source=source)
         assert report["status"] == "passed" and report["source"] == source
-        assert device.port.sim.truth_report()["heading_error_worst_deg"] < 0.5
+        assert device.serial.sim.truth_report()["heading_error_worst_deg"] < 0.5
 
 
 def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
     from vnhost.cli import exit_code
     from vnhost.procedure.runner import restore_backup
     device = open_sim(seed=11, close_at="12")
-    engine = device.port.sim
+    engine = device.serial.sim
     before = output_map(engine)
     runner = Runner(device, Options(), tempfile.mkdtemp())
     report = runner.run()
@@ -265,7 +265,7 @@ def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
 
 def test_a_device_that_goes_silent_mid_run_is_rolled_back_when_it_answers_again():
     device = open_sim(seed=12, reset_at="15")   # a spontaneous reset: 1.5 s of silence, registers from flash
-    engine = device.port.sim
+    engine = device.serial.sim
     before_flash = {k: list(v) for k, v in engine.flash.items()}
     report = run(device)
     # either the run rode it out (and passed), or it failed and the output is what flash holds

@@ -30,7 +30,7 @@ def writes(engine):
 
 def test_record_freezes_a_running_estimator_and_restores_23_and_44_exactly(tmp_path):
     device = open_sim(calibrated=1, motion_start=0, seed=4)
-    engine = device.port.sim
+    engine = device.serial.sim
     device.write_register(type(device.read_register(44))(1, 3, 5))   # estimator running, output uses 47
     device.clock.sleep(5.0)
     device.read_register(47)                                         # the simulator catches up to now
@@ -48,7 +48,7 @@ def test_record_freezes_a_running_estimator_and_restores_23_and_44_exactly(tmp_p
 
 def test_apply_whose_wnv_fails_puts_registers_23_and_44_back_exactly(tmp_path):
     device = open_sim()
-    engine = device.port.sim
+    engine = device.serial.sim
     before = {k: list(engine.regs[k]) for k in (23, 44)}
     mapped = output_map(engine)
 
@@ -95,7 +95,7 @@ def test_a_dry_run_writes_nothing_and_passes_only_when_its_verification_passed(t
         assert report["verification"]["passed"] is (status == "passed")
         if status == "failed":
             assert report["reason"] == "verification_failed" and "norm half-range" in report["message"]
-        assert writes(device.port.sim) == [] and not os.path.exists(str(tmp_path / "b"))
+        assert writes(device.serial.sim) == [] and not os.path.exists(str(tmp_path / "b"))
         assert not os.path.exists(str(tmp_path / "journal"))
 
 

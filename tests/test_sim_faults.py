@@ -87,7 +87,7 @@ def test_close_at_unplugs_the_port():
 
 def test_baud_mismatch_garbles_until_the_host_sets_the_rate():
     device = Device.open("vnsim://?speed=max&baud_mismatch=57600")
-    assert device.port.baudrate == 57600
+    assert device.serial.baudrate == 57600
     assert device.read_register(ModelNumber).model == "VN-100T-CR"
     device.close()
 
@@ -97,7 +97,7 @@ def test_baud_mismatch_on_a_pty_follows_the_rate_the_host_set():
     with pty_simulator(baud_mismatch=38400) as (path, _):
         device = Device.open(path)
         try:
-            assert device.port.baudrate == 38400
+            assert device.serial.baudrate == 38400
             assert device.read_register(ModelNumber).model
         finally:
             device.close()
@@ -124,13 +124,13 @@ def test_silence_becomes_no_response():
 def _session(url):
     device = Device.open(url)
     seen = []
-    read = device.port.read
+    read = device.serial.read
 
     def recording(size=1):
         data = read(size)
         seen.append(data)
         return data
-    device.port.read = recording
+    device.serial.read = recording
     device.write_register(MagCompensation(B=(0.01, 0.0, 0.0)))
     device.transact("WRG", [44, 2, 3, 5])
     for _ in range(40):

@@ -1,33 +1,29 @@
-"""The serial client of the VN-100: the one module that imports pyserial.
+"""The client of the VN-100: ``Device``, its register reads and writes and its commands.
 
-``Device.open(url)`` takes any pyserial URL: a device path (locked exclusively), ``socket://``,
-``rfc2217://``, or the simulator ``vnsim://``. Requests are matched to replies by command and register
-id while asynchronous output keeps arriving; each attempt has a deadline and a bounded number of
-retransmits; a late reply to an earlier retransmit is recognised and not taken for a new request.
-``$VNERR`` becomes ``DeviceError`` carrying the code. Asynchronous lines go to a bounded queue that
-counts what it had to drop. Writes are verified against the device's reply and a read-back, within
-the precision the device prints.
+``Device.open(port)`` takes what the user names with ``--port``: a device path (locked exclusively)
+or any pyserial URL (``socket://``, ``rfc2217://``, the simulator's ``vnsim://``); ``vnhost.port``
+opens it. Each request has a deadline per attempt and a bounded number of retransmits; which packet
+answers it is ``vnhost.matcher``'s rule. ``$VNERR`` becomes ``DeviceError`` carrying the code,
+a failing serial ``PortError``. Asynchronous lines go to a bounded queue that counts what it had to
+drop. Writes are verified against the device's reply and a read-back, within the precision the
+device prints. This module does not import pyserial: a serial raises ``OSError``s
+(``serial.SerialException`` is one).
 """
 
-import errno
 import logging
-import os
-import sys
-import time
-from collections import deque, namedtuple
 
-import serial
+from . import port as ports
+from .errors import ConfigError, DeviceError, NoResponseError, PortError, ProtocolError, WriteVerifyError
+from .matcher import (ASYNC, FAILED, MAYBE_LATE, NOTICE, OTHER, RESEND, STALE_WINDOW, UNSOLICITED_ERRORS,
+                      Inbox, Matcher, request_key)
+from .port import POLL, WallClock
+from .protocol import CHECKSUM_16, CHECKSUM_8, field_resolution, frame
+from .registers import (CommunicationProtocolControl, DeviceInfo, FirmwareVersion, HardwareRevision,
+                        MagCalControl, ModelNumber, SerialBaudRate, SerialNumber, firmware_generation,
+                        register_class)
 
-from .binary import StreamSplitter, message as binary_message
-from .errors import (ConfigError, DeviceError, FramingError, NoDeviceError, NoResponseError, ParseError,
-                     PortBusyError, PortError, ProtocolError, WriteVerifyError)
-from .protocol import (CHECKSUM_16, CHECKSUM_8, COMMANDS, field_resolution, frame,
-                       parse_async, parse_error_code, parse_int, parse_packet)
-from .registers import (CommunicationProtocolControl, FirmwareVersion, HardwareRevision, MagCalControl,
-                        ModelNumber, SerialBaudRate, SerialNumber, firmware_generation, register_class)
-
-if "vnhost.urlhandler" not in serial.protocol_handler_packages:
-    serial.protocol_handler_packages.append("vnhost.urlhandler")
+__all__ = ["Device", "DeviceInfo", "WallClock", "DETECT_ORDER", "ATTEMPT_TIMEOUT", "RETRIES", "LONG_TIMEOUT",
+           "STALE_WINDOW", "UNSOLICITED_ERRORS", "POLL"]
 
 log = logging.getLogger(__name__)
 
@@ -40,62 +36,55 @@ ATTEMPT_TIMEOUT = 0.25
 RETRIES = 3
 #: Deadline of WNV, RFS and RST, which take the device a while.
 LONG_TIMEOUT = 2.5
-#: How long a reply to an abandoned retransmit may still turn up, in seconds.
-STALE_WINDOW = 1.0
-#: Poll interval of the reader.
-POLL = 0.02
-#: Codes the device sends on its own, not in answer to a request.
-UNSOLICITED_ERRORS = (1, 10, 11, 255)
-
-DeviceInfo = namedtuple("DeviceInfo", "model hardware_revision serial_number firmware generation")
-
-
-class WallClock:
-    """Monotonic wall time: the clock of a real port."""
-
-    virtual = False
-    speed = 1.0
-
-    @staticmethod
-    def now():
-        return time.monotonic()
-
-    @staticmethod
-    def sleep(seconds):
-        if seconds > 0:
-            time.sleep(seconds)
 
 
 class Device:
-    """A VN-100 on an open pyserial-like ``port``. Use ``Device.open(url)`` to make one."""
+    """A VN-100 on an open ``serial`` (pyserial-like). Use ``Device.open(port)`` to make one.
 
-    def __init__(self, port, clock=None, attempt_timeout=ATTEMPT_TIMEOUT, retries=RETRIES,
+    ``port`` is what it was opened as (None when made from a serial), ``serial`` the open serial.
+    """
+
+    def __init__(self, serial, clock=None, attempt_timeout=ATTEMPT_TIMEOUT, retries=RETRIES,
                  async_queue=1024):
-        self.port = port
-        self.clock = clock or getattr(port, "vn_clock", None) or WallClock()
+        self.serial = serial
+        self.port = None
+        self.clock = clock or getattr(serial, "vn_clock", None) or WallClock()
         self.attempt_timeout = attempt_timeout
         self.retries = retries
         self.checksum = CHECKSUM_8
         self.generation = None
         self.info = None
-        self.async_messages = deque()
-        self.async_capacity = async_queue
-        self.async_dropped = 0
-        self.malformed = 0
-        self._splitter = StreamSplitter()   # ASCII lines, and binary packets (registers 75-77)
-        self._packets = deque()
-        self._stale = {}
-        self.url = None               # what it was opened as, for reopen()
-        port.timeout = POLL
+        self.inbox = Inbox(async_queue)
+        self.matcher = Matcher()
+        serial.timeout = POLL
+
+    @property
+    def url(self):
+        """The older name of ``port``."""
+        return self.port
+
+    @property
+    def async_messages(self):
+        """The queue of asynchronous messages (AsyncMessage, or binary ones), oldest first."""
+        return self.inbox.messages
+
+    @property
+    def async_dropped(self):
+        """Messages pushed out of the full queue."""
+        return self.inbox.dropped
+
+    @property
+    def malformed(self):
+        """Lines and packets that did not parse."""
+        return self.inbox.malformed
 
     # ---- opening and closing -------------------------------------------------------------------
 
     @classmethod
-    def open(cls, url, baud=None, lock=True, connect=True, **kwargs):
-        """Open ``url`` and, with ``connect``, find the baud rate and identify the device."""
-        port = open_port(url, baud or 115200, lock)
-        device = cls(port, **kwargs)
-        device.url = url
+    def open(cls, port, baud=None, lock=True, connect=True, **kwargs):
+        """Open ``port`` and, with ``connect``, find the baud rate and identify the device."""
+        device = cls(ports.open_serial(port, baud or 115200, lock), **kwargs)
+        device.port = port
         try:
             if connect:
                 device.connect(baud)
@@ -106,32 +95,18 @@ class Device:
 
     def close(self):
         try:
-            release_port(self.port)
-        except (OSError, serial.SerialException):
+            ports.release(self.serial)
+        except OSError:
             pass
 
-    def reopen(self, path=None):
-        """Close the port and open the same path again (a re-plugged cable: a USB adapter that
-        re-enumerated comes back under its /dev/serial/by-id name), find the baud rate and identify
-        the device. Raises NoDeviceError while it is not back."""
-        path = path or self.url
-        try:
-            release_port(self.port)
-        except (OSError, serial.SerialException):
-            pass
-        try:
-            self.port.open()
-        except (OSError, serial.SerialException, PortError) as exc:
-            raise NoDeviceError("the port did not come back: {}".format(exc)) from None
-        if path and "://" not in path and getattr(self.port, "exclusive", False):
-            _claim(self.port, path)
-        self.port.timeout = POLL
-        self._splitter.reset()
-        self._packets.clear()
-        self._stale.clear()
-        self.async_messages.clear()
+    def reopen(self, port=None):
+        """Close the serial and open the same port again (a re-plugged cable), find the baud rate and
+        identify the device. Raises NoDeviceError while it is not back."""
+        ports.reopen(self.serial, port or self.port)
+        self.inbox.clear()
+        self.matcher.clear()
         self.checksum = CHECKSUM_8
-        return self.connect(getattr(self.port, "baudrate", None))
+        return self.connect(getattr(self.serial, "baudrate", None))
 
     def __enter__(self):
         return self
@@ -145,14 +120,14 @@ class Device:
         return self.identify()
 
     def detect_baud(self, baud=None):
-        """Try ``baud`` (or the port's rate), then each rate of DETECT_ORDER; return the one that answers."""
-        first = baud or getattr(self.port, "baudrate", 115200)
+        """Try ``baud`` (or the serial's rate), then each rate of DETECT_ORDER; return the one that answers."""
+        first = baud or getattr(self.serial, "baudrate", 115200)
         rates = [first] + [b for b in DETECT_ORDER if b != first]
         garbled = False
         for i, rate in enumerate(rates):
             if i:
                 log.debug("no answer at %d baud, trying %d", rates[i - 1], rate)
-                self._set_port_baud(rate)
+                self._set_baud(rate)
             try:
                 self.transact("RRG", [1], retries=1)
                 return rate
@@ -160,7 +135,7 @@ class Device:
                 garbled = garbled or "garbled" in str(exc)
             except DeviceError:
                 return rate  # something that speaks the protocol answered
-        self._set_port_baud(first)
+        self._set_baud(first)
         if garbled:
             raise ProtocolError("the device answers but nothing it sends parses at any baud rate")
         raise NoResponseError("no answer from the device at any baud rate ({})".format(
@@ -194,12 +169,12 @@ class Device:
                 return None
             raise
 
-    def _set_port_baud(self, rate):
+    def _set_baud(self, rate):
         try:
-            self.port.baudrate = rate
-        except (ValueError, OSError, serial.SerialException) as exc:
+            self.serial.baudrate = rate
+        except (ValueError, OSError) as exc:
             raise PortError("cannot set {} baud on the port: {}".format(rate, exc)) from None
-        self._splitter.reset()
+        self.inbox.restart()
 
     # ---- requests ------------------------------------------------------------------------------
 
@@ -208,7 +183,7 @@ class Device:
         fields = [str(f) for f in fields]
         timeout = self.attempt_timeout if timeout is None else timeout
         retries = self.retries if retries is None else retries
-        key = self._key(cmd, fields[0] if fields else None)
+        key = request_key(cmd, fields[0] if fields else None)
         request = frame(cmd, fields, self.checksum)
         describe = request.decode("ascii").strip()
         self.poll()
@@ -225,34 +200,32 @@ class Device:
                 packet = self._next_packet(deadline)
                 if packet is None:
                     if candidate is not None:
-                        self._mark_stale(key, sent - 1)
+                        self.matcher.abandon(key, sent - 1, self.clock.now())
                         return candidate
                     break
                 heard = True
-                if packet.cmd == "ERR":
-                    code = self._error_code(packet)
-                    if code in UNSOLICITED_ERRORS:
-                        log.warning("device reports error %d (%s)", code, DeviceError.MEANINGS.get(code))
-                        continue
-                    if code == 3:
-                        checksum_errors += 1
-                        log.debug("device saw a bad checksum in %s; retransmitting", describe)
-                        break
-                    self._mark_stale(key, sent - 1)
+                verdict, code = self.matcher.judge(key, packet, self.clock.now())
+                if verdict == NOTICE:
+                    log.warning("device reports error %d (%s)", code, DeviceError.MEANINGS.get(code))
+                elif verdict == RESEND:
+                    checksum_errors += 1
+                    log.debug("device saw a bad checksum in %s; retransmitting", describe)
+                    break
+                elif verdict == FAILED:
+                    self.matcher.abandon(key, sent - 1, self.clock.now())
                     raise DeviceError(code, describe)
-                if self._key_of(packet) == key:
-                    if self._consume_stale(key):
-                        log.debug("set aside a reply that may be late, to an earlier %s", describe)
-                        candidate = packet
-                        continue
-                    self._mark_stale(key, sent - 1)
+                elif verdict == MAYBE_LATE:
+                    log.debug("set aside a reply that may be late, to an earlier %s", describe)
+                    candidate = packet
+                elif verdict == OTHER:
+                    log.debug("ignored a reply to another request: VN%s", packet.cmd)
+                elif verdict == ASYNC:
+                    self.inbox.queue_async(packet, self.clock.now())
+                else:
+                    self.matcher.abandon(key, sent - 1, self.clock.now())
                     log.debug("<- %s", ",".join((packet.cmd,) + packet.fields))
                     return packet
-                if packet.cmd in COMMANDS:
-                    log.debug("ignored a reply to another request: VN%s", packet.cmd)
-                    continue
-                self._queue_async(packet)
-        self._mark_stale(key, sent)
+        self.matcher.abandon(key, sent, self.clock.now())
         if checksum_errors:
             raise DeviceError(3, describe)
         if self.malformed > malformed_before and not heard:
@@ -260,125 +233,50 @@ class Device:
                                   "lines; wrong baud rate?)".format(describe, self.malformed - malformed_before))
         raise NoResponseError("no reply to {} after {} attempt(s) of {:.2f} s".format(describe, sent, timeout))
 
-    @staticmethod
-    def _key(cmd, first_field):
-        if cmd in ("RRG", "WRG") and first_field is not None:
-            return (cmd, int(first_field))
-        return (cmd, None)
-
-    @staticmethod
-    def _key_of(packet):
-        if packet.cmd in ("RRG", "WRG"):
-            try:
-                return (packet.cmd, parse_int(packet.fields[0]))
-            except (IndexError, ParseError):
-                return (packet.cmd, -1)
-        return (packet.cmd, None)
-
-    def _error_code(self, packet):
-        try:
-            return parse_error_code(packet.fields[0])
-        except (IndexError, ParseError):
-            raise ProtocolError("unreadable error message VNERR,{}".format(",".join(packet.fields))) from None
-
-    def _mark_stale(self, key, count):
-        if count > 0:
-            self._stale[key] = [count, self.clock.now() + STALE_WINDOW]
-
-    def _consume_stale(self, key):
-        entry = self._stale.get(key)
-        if entry is None:
-            return False
-        if entry[1] < self.clock.now() or entry[0] <= 0:
-            del self._stale[key]
-            return False
-        entry[0] -= 1
-        return True
-
     # ---- reading the stream --------------------------------------------------------------------
 
     def _write(self, data):
         try:
-            self.port.write(data)
-        except (OSError, serial.SerialException) as exc:
+            self.serial.write(data)
+        except OSError as exc:
             raise PortError("cannot write to the port: {}".format(exc)) from None
 
-    def _read_chunk(self):
+    def _read(self, wait):
+        """What has arrived; with ``wait``, at least one byte or the serial's timeout."""
         try:
-            waiting = self.port.in_waiting
-            return self.port.read(waiting or 1)
-        except (OSError, serial.SerialException) as exc:
+            waiting = self.serial.in_waiting
+            if waiting or wait:
+                return self.serial.read(waiting or 1)
+            return b""
+        except OSError as exc:
             raise PortError("cannot read from the port (device lost?): {}".format(exc)) from None
 
     def _next_packet(self, deadline):
         """The next parsed packet, or None when ``deadline`` passes first."""
-        while not self._packets:
+        while True:
+            packet = self.inbox.next_packet()
+            if packet is not None:
+                return packet
             if self.clock.now() >= deadline:
                 return None
-            self._ingest(self._read_chunk())
-        return self._packets.popleft()
-
-    def _ingest(self, data):
-        if not data:
-            return
-        lines, packets = self._splitter.feed(data)
-        for line in lines:
-            try:
-                self._packets.append(parse_packet(line))
-            except FramingError as exc:
-                self.malformed += 1
-                log.debug("skipped a malformed line: %s", exc)
-        for packet in packets:   # binary output is never a reply: straight to the asynchronous queue
-            try:
-                self._queue_message(binary_message(packet, self.clock.now()))
-            except (FramingError, ValueError) as exc:
-                self.malformed += 1
-                log.debug("skipped a binary packet: %s", exc)
+            self.inbox.feed(self._read(wait=True), self.clock.now())
 
     def poll(self):
         """Take in what has arrived, without waiting; queue asynchronous lines. Returns their count."""
-        try:
-            waiting = self.port.in_waiting
-            if waiting:
-                self._ingest(self.port.read(waiting))
-        except (OSError, serial.SerialException) as exc:
-            raise PortError("cannot read from the port (device lost?): {}".format(exc)) from None
-        while self._packets:
-            packet = self._packets.popleft()
-            if packet.cmd == "ERR":
-                log.debug("unattributed error message VNERR,%s", ",".join(packet.fields))
-            elif packet.cmd not in COMMANDS:
-                self._queue_async(packet)
+        self.inbox.feed(self._read(wait=False), self.clock.now())
+        self.inbox.drain(self.clock.now())
         return len(self.async_messages)
-
-    def _queue_async(self, packet):
-        try:
-            message = parse_async(packet, self.clock.now())
-        except ParseError as exc:
-            self.malformed += 1
-            log.debug("skipped an asynchronous line: %s", exc)
-            return
-        self._queue_message(message)
-
-    def _queue_message(self, message):
-        if len(self.async_messages) >= self.async_capacity:
-            self.async_messages.popleft()
-            self.async_dropped += 1
-        self.async_messages.append(message)
 
     def read_async(self, timeout=1.0):
         """The oldest queued asynchronous message, waiting up to ``timeout``; None if none came."""
         deadline = self.clock.now() + timeout
-        while not self.async_messages:
-            if self._packets:
-                packet = self._packets.popleft()
-                if packet.cmd not in COMMANDS and packet.cmd != "ERR":
-                    self._queue_async(packet)
-                continue
+        while True:
+            self.inbox.drain(self.clock.now())
+            if self.async_messages:
+                return self.async_messages.popleft()
             if self.clock.now() >= deadline:
                 return None
-            self._ingest(self._read_chunk())
-        return self.async_messages.popleft()
+            self.inbox.feed(self._read(wait=True), self.clock.now())
 
     # ---- registers -----------------------------------------------------------------------------
 
@@ -403,7 +301,7 @@ class Device:
         skip = self._unreadable_fields(value)
         self._compare(value, echoed, packet.fields[1:], "echo", skip)
         if cls is SerialBaudRate:
-            self._set_port_baud(value.baud)
+            self._set_baud(value.baud)
         if cls is CommunicationProtocolControl:
             self.checksum = CHECKSUM_16 if value.serial_checksum == value.CHECKSUM_CRC16 else CHECKSUM_8
         if not verify:
@@ -455,7 +353,7 @@ class Device:
     def restore_factory_settings(self):
         """RFS: factory settings (115200 baud), then a reboot."""
         self.transact("RFS", timeout=LONG_TIMEOUT, retries=0)
-        self._set_port_baud(115200)
+        self._set_baud(115200)
         self._await_reboot()
 
     def _await_reboot(self):
@@ -481,83 +379,3 @@ class Device:
     def known_disturbance(self, present):
         """KMD: tell the device a known magnetic disturbance is present (pauses the estimator)."""
         self.transact("KMD", [1 if present else 0])
-
-
-def _pid_file(path):
-    """Where the holder of the lock on ``path`` writes its PID: an advisory lock cannot name its owner."""
-    base = os.environ.get("XDG_RUNTIME_DIR") or "/tmp"
-    name = os.path.realpath(path).strip("/").replace("/", "_")
-    return os.path.join(base, "vnhost-{}.pid".format(name))
-
-
-def _holder(path):
-    try:
-        with open(_pid_file(path)) as f:
-            pid, _, command = f.read().strip().partition(" ")
-        os.kill(int(pid), 0)
-    except (OSError, ValueError):
-        return "another process"
-    return "process {} ({})".format(pid, command or "?")
-
-
-def _claim(port, path):
-    """Write our PID beside the lock; ``release_port`` removes it."""
-    pid_file = _pid_file(path)
-    try:
-        with open(pid_file, "w") as f:
-            f.write("{} {}\n".format(os.getpid(), " ".join(os.path.basename(a) if i == 0 else a
-                                                           for i, a in enumerate(sys.argv))))
-        port.vnhost_pid_file = pid_file
-    except OSError:
-        pass
-
-
-def release_port(port):
-    """Close a port opened by ``open_port`` and drop its PID file."""
-    pid_file = getattr(port, "vnhost_pid_file", None)
-    try:
-        port.close()
-    finally:
-        if pid_file:
-            try:
-                with open(pid_file) as f:
-                    mine = f.read().split(" ")[0] == str(os.getpid())
-                if mine:
-                    os.unlink(pid_file)
-            except OSError:
-                pass
-
-
-def open_port(url, baud=115200, lock=True):
-    """Open a pyserial port for ``url``, mapping failures to the vnhost exception family.
-
-    A device path is locked exclusively (flock, released by the kernel when the process ends, so a
-    stale lock never blocks) and the holder's PID is kept in a small file beside it so that a
-    second vnhost can say who has the port."""
-    is_path = "://" not in url
-    if is_path and not os.path.exists(url):
-        raise NoDeviceError("no serial port at {}".format(url))
-    kwargs = {"baudrate": baud, "timeout": POLL}
-    if is_path and lock:
-        kwargs["exclusive"] = True
-    try:
-        port = serial.serial_for_url(url, **kwargs)
-        if is_path and lock:
-            _claim(port, url)
-        return port
-    except ValueError as exc:
-        raise ConfigError("cannot open {}: {}".format(url, exc)) from None
-    except serial.SerialException as exc:
-        text = str(exc)
-        said = "could not open port {}: ".format(url)
-        if text.lower().startswith(said.lower()):  # pyserial's own prefix: the port is named once
-            text = text[len(said):]
-        if "exclusively lock" in text or getattr(exc, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
-            raise PortBusyError("port {} is in use by {}".format(url, _holder(url))) from None
-        if getattr(exc, "errno", None) in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
-            raise NoDeviceError("no serial port at {}: {}".format(url, text)) from None
-        if getattr(exc, "errno", None) in (errno.EACCES, errno.EPERM):
-            raise PortError("permission denied on {} (is the user in the dialout group?)".format(url)) from None
-        raise PortError("cannot open {}: {}".format(url, text)) from None
-    except OSError as exc:
-        raise PortError("cannot open {}: {}".format(url, exc)) from None

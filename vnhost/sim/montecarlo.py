@@ -68,7 +68,7 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
     with tempfile.TemporaryDirectory() as backups:
         if engine is None:
             device = Device.open(_url(dict(options or {}, speed="max")), lock=False)
-            sim = device.port.sim
+            sim = device.serial.sim
             truth = (lambda C, B: sim.truth.errors(C, B)) if truth is None else truth
         else:
             device = Device(Serial.for_engine(engine, VirtualClock()))
