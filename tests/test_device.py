@@ -188,3 +188,49 @@ def test_a_stale_pid_file_never_blocks_and_the_holder_is_named():
                 Device.open(path)
             assert "process {}".format(os.getpid()) in str(info.value)
         assert not os.path.exists(pid_file(path))
+
+
+def test_the_matcher_sets_late_replies_aside_and_judges_errors_without_a_port():
+    from vnhost.matcher import ASYNC, FAILED, MAYBE_LATE, NOTICE, OTHER, REPLY, RESEND, Matcher, request_key
+    from vnhost.protocol import frame, parse_packet
+
+    def packet(cmd, *fields):
+        return parse_packet(frame(cmd, fields))
+
+    matcher = Matcher(window=1.0)
+    key = request_key("RRG", "5")
+    reply = packet("RRG", "05", "115200")
+    assert matcher.judge(key, reply, 0.0) == (REPLY, None)
+    matcher.abandon(key, 1, 0.0)                 # an earlier sending's answer may still come
+    assert matcher.judge(key, reply, 0.5) == (MAYBE_LATE, None)
+    assert matcher.judge(key, reply, 0.6) == (REPLY, None)
+    matcher.abandon(key, 1, 0.0)
+    assert matcher.judge(key, reply, 1.5) == (REPLY, None)   # too late to be that one
+    assert matcher.judge(key, packet("RRG", "06", "14"), 0.0) == (OTHER, None)
+    assert matcher.judge(key, packet("ERR", "08"), 0.0) == (FAILED, 8)
+    assert matcher.judge(key, packet("ERR", "03"), 0.0) == (RESEND, 3)
+    assert matcher.judge(key, packet("ERR", "0A"), 0.0) == (NOTICE, 10)
+    assert matcher.judge(key, packet("YMR", *["0"] * 12), 0.0) == (ASYNC, None)
+
+
+def test_the_inbox_cuts_the_stream_and_bounds_the_queue():
+    from vnhost.matcher import Inbox
+    from vnhost.protocol import frame
+    inbox = Inbox(capacity=2)
+    stream = b"noise" + frame("RRG", ["01", "VN-100"]) + b"$VNYMR,1*00\r\n" + b"".join(
+        frame("MAG", ["0.1", "0.2", "0.3"]) for _ in range(3))
+    for i in range(0, len(stream), 7):
+        inbox.feed(stream[i:i + 7], now=1.0)
+    assert inbox.next_packet().cmd == "RRG" and inbox.malformed == 1
+    inbox.drain(now=2.0)
+    assert [m.kind for m in inbox.messages] == ["MAG", "MAG"] and inbox.dropped == 1
+    assert inbox.messages[0].values["mag"] == (0.1, 0.2, 0.3) and inbox.messages[0].time == 2.0
+
+
+def test_the_pure_layers_do_not_load_pyserial_or_the_client():
+    import subprocess
+    import sys
+    code = ("import sys, vnhost.protocol, vnhost.registers, vnhost.matcher; "
+            "from vnhost.registers import DeviceInfo; "
+            "assert not {'serial', 'vnhost.device', 'vnhost.port'} & set(sys.modules), sys.modules.keys()")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
