@@ -12,11 +12,10 @@ device prints. This module does not import pyserial: a serial raises ``OSError``
 
 import logging
 
-from . import port as ports
 from .errors import ConfigError, DeviceError, NoResponseError, PortError, ProtocolError, WriteVerifyError
 from .matcher import (ASYNC, FAILED, MAYBE_LATE, NOTICE, OTHER, RESEND, STALE_WINDOW, UNSOLICITED_ERRORS,
                       Inbox, Matcher, request_key)
-from .port import POLL, WallClock
+from .port import POLL, WallClock, open_serial, release, reopen as reopen_serial
 from .protocol import CHECKSUM_16, CHECKSUM_8, field_resolution, frame
 from .registers import (CommunicationProtocolControl, DeviceInfo, FirmwareVersion, HardwareRevision,
                         MagCalControl, ModelNumber, SerialBaudRate, SerialNumber, firmware_generation,
@@ -83,7 +82,7 @@ class Device:
     @classmethod
     def open(cls, port, baud=None, lock=True, connect=True, **kwargs):
         """Open ``port`` and, with ``connect``, find the baud rate and identify the device."""
-        device = cls(ports.open_serial(port, baud or 115200, lock), **kwargs)
+        device = cls(open_serial(port, baud or 115200, lock), **kwargs)
         device.port = port
         try:
             if connect:
@@ -95,14 +94,14 @@ class Device:
 
     def close(self):
         try:
-            ports.release(self.serial)
+            release(self.serial)
         except OSError:
             pass
 
     def reopen(self, port=None):
         """Close the serial and open the same port again (a re-plugged cable), find the baud rate and
         identify the device. Raises NoDeviceError while it is not back."""
-        ports.reopen(self.serial, port or self.port)
+        reopen_serial(self.serial, port or self.port)
         self.inbox.clear()
         self.matcher.clear()
         self.checksum = CHECKSUM_8
@@ -221,7 +220,7 @@ class Device:
                     log.debug("ignored a reply to another request: VN%s", packet.cmd)
                 elif verdict == ASYNC:
                     self.inbox.queue_async(packet, self.clock.now())
-                else:
+                else:   # REPLY
                     self.matcher.abandon(key, sent - 1, self.clock.now())
                     log.debug("<- %s", ",".join((packet.cmd,) + packet.fields))
                     return packet
