@@ -137,7 +137,7 @@ def reopen(serial, port=None):
         pass
     try:
         serial.open()
-    except (OSError, PortError) as exc:
+    except OSError as exc:
         raise NoDeviceError("the port did not come back: {}".format(exc)) from None
     if port and is_path(port) and getattr(serial, "exclusive", False):
         claim(serial, port)
