@@ -14,6 +14,7 @@ import numpy as np
 from .. import binary
 
 BINARY_REGISTERS = (75, 76, 77)
+MEASUREMENT_REGISTERS = (15, 54, 80, 239)
 FACTORY = [0, 0, 0]      # off, no groups
 
 
@@ -103,9 +104,6 @@ class BinaryOutputs:
         """The named values of a packet at time t (``vnhost.binary.FIELDS`` names)."""
         d = self.device
         s = d.sample(t)
-        r23 = d.regs[23]
-        C23, B23 = np.array(r23[:9]).reshape(3, 3), np.array(r23[9:])
-        raw = np.linalg.solve(C23, np.array(s["mag_imu"])) + B23
         last = self._last_delta.get(reg, t) if reg is not None else t
         dt = max(t - last, 0.0)
         if reg is not None:
@@ -116,7 +114,7 @@ class BinaryOutputs:
             "accel": s["accel"], "imu": tuple(s["accel"]) + tuple(s["gyro"]),
             "mag_pres": tuple(s["mag"]) + (s["temp"][0], s["pressure"][0]),
             "delta": (dt,) + tuple(np.degrees(gyro * dt)) + tuple(accel * dt),
-            "ins_status": 0, "mag_uncomp": tuple(raw), "accel_uncomp": s["accel"], "gyro_uncomp": s["gyro"],
+            "ins_status": 0, "mag_uncomp": s["mag_uncomp"], "accel_uncomp": s["accel"], "gyro_uncomp": s["gyro"],
             "temp": s["temp"][0], "pressure": s["pressure"][0], "mag": s["mag"],
         }
 
@@ -126,7 +124,7 @@ class BinaryOutputs:
         """Values of registers 15 (QMR), 54 (IMU), 80 (delta theta and velocity) and 239 (yaw, pitch,
         roll, body acceleration without gravity, rates), or None for another register."""
         d = self.device
-        if reg not in (15, 54, 80, 239):
+        if reg not in MEASUREMENT_REGISTERS:
             return None
         s = d.sample(now, rng)
         if reg == 15:

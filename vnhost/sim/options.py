@@ -11,8 +11,8 @@ from collections import namedtuple
 from urllib.parse import parse_qsl, urlsplit
 
 from ..errors import ConfigError
-from ..protocol import BAUD_RATES
 from .profiles import PROFILES
+from .tables import ASYNC_TYPES, BAUD_RATES
 
 Option = namedtuple("Option", "name parse default help")
 
@@ -184,7 +184,6 @@ OPTIONS = (
 
 
 def _async_type(text):
-    from ..protocol import ASYNC_TYPES
     value = int(text)
     if value not in ASYNC_TYPES:
         raise ValueError("one of " + ", ".join(str(k) for k in sorted(ASYNC_TYPES)))

@@ -3,28 +3,19 @@
 For any compensation of the raw field, ``m_out = C (m_raw - B)``, the error is measured over a dense
 set of attitudes, noise-free: the heading computed from the compensated field (tilt-compensated
 with the true roll and pitch) against the true heading, worst and RMS, and the spread of the
-compensated norm. ``effective`` turns a register 23/44/47 state into that one compensation.
+compensated norm. ``effective`` (from the output pipeline, ``pipeline.py``) turns a register
+23/44/47 state into that one compensation.
 """
 
 import numpy as np
 
-from ..geometry import attitude_grid, compose, headings
+from ..geometry import attitude_grid, headings
+from .pipeline import effective
+
 
 def _grid():
     """The attitudes errors are measured over (rotations, tilts, yaws), made on first use."""
     return attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0)
-
-
-def effective(reg23, reg44, reg47, generation):
-    """The compensation of the raw field that the device's output carries (lists as in registers)."""
-    C23, B23 = np.array(reg23[:9], float).reshape(3, 3), np.array(reg23[9:], float)
-    C47, B47 = np.array(reg47[:9], float).reshape(3, 3), np.array(reg47[9:], float)
-    output = reg44[1]
-    if generation == 1 and output == 0:
-        return np.eye(3), np.zeros(3)
-    if output == 3:
-        return compose(C23, B23, C47, B47)
-    return C23, B23
 
 
 class Truth:
@@ -40,8 +31,7 @@ class Truth:
 
     def raw_field(self):
         """Noise-free raw readings at every attitude of the grid, N x 3."""
-        body = np.einsum("nji,j->ni", _grid()[0], self.world.field_ned)
-        return body @ self.world.soft_iron.T + self.world.hard_iron
+        return self.world.iron(np.einsum("nji,j->ni", _grid()[0], self.world.field_ned))
 
     def errors(self, C, B):
         """Heading error (worst, RMS; degrees) and norm spread (percent) of m_out = C (m_raw - B)."""

@@ -61,9 +61,14 @@ class World:
             b += self.ac_ripple * math.sin(2 * math.pi * self.ac_freq * t) * np.array([0.0, 0.6, 0.8])
         return b
 
+    def iron(self, body):
+        """The field ``body`` (one vector, or N x 3) in the body frame as the hard and soft iron make
+        the magnetometer read it, noise-free: S_d m + H_l."""
+        return np.asarray(body) @ self.soft_iron.T + self.hard_iron
+
     def raw_mag(self, R, t, rng, position=None):
         """What the magnetometer reads before any user compensation."""
-        ideal = self.soft_iron @ self.earth_body(R, position) + self.hard_iron + self.bias(t)
+        ideal = self.iron(self.earth_body(R, position)) + self.bias(t)
         return ideal + rng.normal(0.0, self.noise, 3)
 
     def accel(self, R, rng, linear=(0.0, 0.0, 0.0)):
