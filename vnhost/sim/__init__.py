@@ -1,6 +1,13 @@
 """A simulated VN-100 that plugs in where the serial port does.
 
-``device.SimulatedVN100`` is the device (registers, commands, asynchronous output), driven by time;
-``world`` holds the field it measures; ``clock`` the time it runs on; ``options`` the settings shared
-by the ``vnsim://`` URL and ``vnhost sim``; ``pty`` serves it on a pseudo-terminal.
+``device.SimulatedVN100`` is the device, driven by time: its state and queues, with ``commands``
+(parsing a command line and the handlers), ``wire`` (checksums, framing, number and async formats),
+``faults`` (the fault options), ``pipeline`` (world -> raw -> register 23 -> register 47: the measured
+outputs, also used by ``truth``), ``binary_output`` (registers 75-77), ``estimator`` (the on-board
+hard/soft-iron estimator) and ``tables`` (its own register tables, written from the manual, not
+imported from the client). ``world`` holds the field it measures, ``motion`` how it moves, ``truth``
+what remains of the error, ``clock`` the time it runs on, ``options`` the settings shared by the
+``vnsim://`` URL and ``vnhost sim``, ``profiles`` the firmware generations; ``pty`` serves it on a
+pseudo-terminal, ``recording`` plays a host that takes raw samples, ``montecarlo`` runs whole
+calibrations over its variants.
 """
