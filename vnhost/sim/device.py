@@ -116,7 +116,7 @@ class SimulatedVN100(Commands):
         if self.options["calibrated"]:  # calibrated earlier: register 23 holds the solution of then
             C, B = self.truth.true_solution
             B = B - np.array(self.options["drift"])
-            flash[23] = [float(v) for v in C.ravel()] + [float(v) for v in B]
+            flash[23] = pipeline.register_values(C, B)
             flash[44] = [HSI_MODE[self.generation]["off"], HSI_OUTPUT[self.generation]["register 23"],
                          flash[44][2]]
         return flash
@@ -255,8 +255,7 @@ class SimulatedVN100(Commands):
     def _reboot(self, now):
         self._reboot_until = now + REBOOT_SECONDS
         self.regs = copy.deepcopy(self.flash)
-        r47 = self.regs[47]
-        self.estimator.reset(np.array(r47[:9]).reshape(3, 3), r47[9:])
+        self.estimator.reset(*pipeline.matrix_offset(self.regs[47]))
         self._async_paused = False
         self.known_disturbance = False
         self._inbuf = b""

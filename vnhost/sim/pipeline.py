@@ -18,8 +18,14 @@ from .tables import HSI_MODE, HSI_OUTPUT
 ATTITUDE_ERROR = 0.002             # radians: how well the attitude filter knows the vertical
 
 
-def _matrix_offset(values):
+def matrix_offset(values):
+    """(C, B) of register 23's or 47's twelve values (C row-major, then B)."""
     return np.array(values[:9], float).reshape(3, 3), np.array(values[9:], float)
+
+
+def register_values(C, B):
+    """The twelve values of register 23 or 47 that hold m -> C (m - B)."""
+    return [float(v) for v in np.ravel(C)] + [float(v) for v in B]
 
 
 def stages(reg23, reg44, reg47, generation):
@@ -28,8 +34,8 @@ def stages(reg23, reg44, reg47, generation):
     if output == HSI_OUTPUT[generation].get("none"):
         return ()
     if output == HSI_OUTPUT[generation]["onboard"]:
-        return _matrix_offset(reg23), _matrix_offset(reg47)
-    return (_matrix_offset(reg23),)
+        return matrix_offset(reg23), matrix_offset(reg47)
+    return (matrix_offset(reg23),)
 
 
 def compensate(raw, regs, generation):
@@ -80,4 +86,4 @@ def onboard_step(estimator, world, motion, t, rng, regs, generation):
     down = R[2] + rng.normal(0.0, ATTITUDE_ERROR, 3)   # R^T (0, 0, 1), off by a filter's error
     down /= np.linalg.norm(down)
     estimator.step(t, after23, down, regs[44][2])
-    regs[47] = [float(v) for v in estimator.C.ravel()] + [float(v) for v in estimator.B]
+    regs[47] = register_values(estimator.C, estimator.B)
