@@ -178,3 +178,17 @@ def test_same_seed_same_bytes():
         return s.output(2.0)
     assert run(4) == run(4)
     assert run(4) != run(5)
+
+
+def test_the_truth_measures_the_compensation_the_output_carries():
+    from vnhost.sim.truth import effective
+    rng = np.random.default_rng(3)
+    for profile, outputs in (("fw1", (0, 1, 3)), ("fw2", (1, 3)), ("fw3", (1, 3))):
+        s = SimulatedVN100({"profile": profile})
+        for output in outputs:
+            s.regs[23] = list(np.eye(3).ravel() + rng.normal(0, 0.1, 9)) + list(rng.normal(0, 0.1, 3))
+            s.regs[47] = list(np.eye(3).ravel() + rng.normal(0, 0.1, 9)) + list(rng.normal(0, 0.1, 3))
+            s.regs[44] = [0, output, 5]
+            raw = rng.normal(0, 0.5, 3)
+            C, B = effective(s.regs[23], s.regs[44], s.regs[47], s.generation)
+            assert s.compensate(raw)[1] == pytest.approx(C @ (raw - B)), (profile, output)

@@ -83,7 +83,8 @@ def format_fields(kinds, values, number_format):
 # ---- asynchronous output -------------------------------------------------------------------------
 
 #: The sensor groups: (values, fixed field format), the widths of VectorNav's sample VNYMR line.
-#: ``mag`` is the magnetic output (after registers 23 and 47 as HSIOutput says), ``mag_imu`` VNIMU's.
+#: ``mag`` is the magnetic output (after registers 23 and 47 as HSIOutput says); ``mag_imu``, VNIMU's,
+#: is the field after register 23 (before register 47), as the simulator has always sent it.
 GROUPS = {"ypr": (3, "%+08.3f"), "quat": (4, "%+09.6f"), "mag": (3, "%+08.4f"), "mag_imu": (3, "%+08.4f"),
           "accel": (3, "%+07.3f"), "gyro": (3, "%+010.6f"), "temp": (1, "%+05.1f"),
           "pressure": (1, "%+07.3f")}
