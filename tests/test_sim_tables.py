@@ -5,7 +5,7 @@ import random
 
 import pytest
 
-from vnhost import protocol, registers
+from vnhost import binary, protocol, registers
 from vnhost.registers import HsiMode, HsiOutput
 from vnhost.sim import tables, wire
 
@@ -90,3 +90,33 @@ def test_known_bad_checksums_of_the_manual_are_refused():
     for line in ("$VNWRG,06,14*5C", "$VNWRG,05,115200*5D"):
         body, _, tail = line[1:].rpartition("*")
         assert not wire.checksum_ok(body.encode(), tail.encode())
+
+
+def _client_sizes():
+    return [(g, f, size) for g, sizes in sorted(binary.SIZES.items()) for f, size in enumerate(sizes) if size]
+
+
+@pytest.mark.parametrize("group,field,size", [
+    pytest.param(*row, marks=pytest.mark.xfail(strict=True, reason=(
+        "vnhost.binary.SIZES has 32 bytes for GNSS field 12, which VectorNav's SDK 0.99 gives as "
+        "Gnss1TimeInfo, 2 bytes (field 13, Gnss1Dop, 28)"))) if row[:2] == (3, 12) else row
+    for row in _client_sizes()])
+def test_binary_field_sizes(group, field, size):
+    assert wire.BINARY_SIZES[group][field] == size
+
+
+def test_binary_fields_and_rate():
+    assert wire.BINARY_FIELDS == binary.FIELDS
+    assert (wire.IMU_RATE, wire.SYNC) == (binary.IMU_RATE, binary.SYNC)
+
+
+def test_a_binary_packet_reads_back_with_the_client():
+    masks = {0: 0x0539, 2: 0x0002}
+    values = {"time_startup": 123456789, "ypr": (1.5, -2.0, 3.25), "quat": (0.0, 0.0, 0.0, 1.0),
+              "gyro": (0.125, 0.0, -0.5), "accel": (0.0, 0.5, -9.75), "mag_pres": (0.25, -0.5, 0.125, 25.0, 101.0),
+              "mag_uncomp": (0.5, 0.25, -0.125)}
+    packet = wire.binary_packet(0x05, masks, values)
+    assert len(packet) == wire.binary_length(0x05, masks) == binary.packet_length(0x05, masks)
+    decoded = binary.decode(packet)
+    assert decoded["ypr"] == values["ypr"] and decoded["mag"] == values["mag_pres"][:3]
+    assert decoded["mag_uncomp"] == values["mag_uncomp"] and decoded["time_startup"] == 123456789

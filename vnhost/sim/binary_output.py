@@ -1,7 +1,7 @@
 """The simulated VN-100's binary outputs (registers 75-77) and the measurement registers that
 clients such as VectorNav's SDK and ``vectornav-vn200`` read beside the ones vnhost uses.
 
-A binary output with AsyncMode on sends a packet (``vnhost.binary``) every RateDivisor ticks of
+A binary output with AsyncMode on sends a packet (``wire.binary_packet``) every RateDivisor ticks of
 the IMU's 800 Hz, whatever ``$VNASY,0`` says (ASY pauses the ASCII output only), from the same
 sensor values as the ASCII output. A write that the link's baud rate could not carry together with
 what already streams is refused with error 12, as the ASCII output is.
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .. import binary
+from . import wire
 
 BINARY_REGISTERS = (75, 76, 77)
 MEASUREMENT_REGISTERS = (15, 54, 80, 239)
@@ -42,8 +42,8 @@ class BinaryOutputs:
             return None
         if mode and divisor < 1:
             return None
-        mask_by_group = dict(zip(binary.bits(group), masks))
-        if any(m == 0 or m > 0xFFFF for m in masks) or binary.payload_length(group, mask_by_group) is None:
+        mask_by_group = dict(zip(wire.bits(group), masks))
+        if any(m == 0 or m > 0xFFFF for m in masks) or wire.binary_length(group, mask_by_group) is None:
             return None
         return [mode, divisor, group] + masks
 
@@ -62,10 +62,10 @@ class BinaryOutputs:
 
     def _period(self, reg):
         values = self.device.regs.get(reg, FACTORY)
-        return values[1] / binary.IMU_RATE if values[0] and values[1] else math.inf
+        return values[1] / wire.IMU_RATE if values[0] and values[1] else math.inf
 
     def _length(self, values):
-        return binary.packet_length(values[2], dict(zip(binary.bits(values[2]), values[3:]))) or 0
+        return wire.binary_length(values[2], dict(zip(wire.bits(values[2]), values[3:]))) or 0
 
     def load(self, regs=None):
         """Bytes per second the binary outputs send."""
@@ -74,7 +74,7 @@ class BinaryOutputs:
         for reg in BINARY_REGISTERS:
             values = regs.get(reg, FACTORY)
             if values[0] and values[1] and values[2]:
-                total += self._length(values) * binary.IMU_RATE / values[1]
+                total += self._length(values) * wire.IMU_RATE / values[1]
         return total
 
     # ---- time ------------------------------------------------------------------------------
@@ -87,7 +87,7 @@ class BinaryOutputs:
             if not (values[0] and values[1] and values[2]) or reg not in self._next:
                 continue
             origin, k = self._next[reg]
-            t = max(origin + k * values[1] / binary.IMU_RATE, self.device._reboot_until)
+            t = max(origin + k * values[1] / wire.IMU_RATE, self.device._reboot_until)
             if t < best:
                 best, which = t, reg
         return best, which
@@ -97,11 +97,11 @@ class BinaryOutputs:
         values = d.regs[reg]
         origin, k = self._next[reg]
         self._next[reg] = (origin, k + 1)
-        masks = dict(zip(binary.bits(values[2]), values[3:]))
-        d._samples.append((t, binary.encode(values[2], masks, self.values(t, reg))))
+        masks = dict(zip(wire.bits(values[2]), values[3:]))
+        d._samples.append((t, wire.binary_packet(values[2], masks, self.values(t, reg))))
 
     def values(self, t, reg=None):
-        """The named values of a packet at time t (``vnhost.binary.FIELDS`` names)."""
+        """The named values of a packet at time t (``wire.BINARY_FIELDS`` names)."""
         d = self.device
         s = d.sample(t)
         last = self._last_delta.get(reg, t) if reg is not None else t

@@ -1,8 +1,8 @@
 """What the simulated VN-100 puts on the wire, and how it checks what it receives: checksums, framing,
-numbers, and the layouts of the asynchronous lines and measurement registers.
+numbers, the layouts of the asynchronous lines and measurement registers, and binary packets.
 
 Computed here from the manual (vn100-protocol.md, sections 1 and 6), not borrowed from the client's
-``vnhost.protocol``: a checksum or a layout the client got wrong would otherwise be agreed with by
+``vnhost.protocol`` and ``vnhost.binary``: a checksum or a layout the client got wrong would otherwise be agreed with by
 the simulator, and no test against it would fail. ``tests/test_sim_tables.py`` checks the two
 against each other and against the manual's verified strings.
 """
@@ -10,6 +10,7 @@ against each other and against the manual's verified strings.
 import functools
 import operator
 import re
+import struct
 
 
 def checksum8(data):
@@ -121,3 +122,68 @@ def async_load(header, rate):
         return 0.0
     fields = sum(GROUPS[g][0] * (len(GROUPS[g][1] % 0.0) + 1) for g in ASYNC_LAYOUT[header])
     return (len("$VN" + header + "*XX\r\n") + fields) * rate
+
+
+# ---- binary output packets (registers 75-77) -----------------------------------------------------
+
+IMU_RATE = 800.0                   # Hz: a binary output sends every RateDivisor-th IMU sample
+SYNC = 0xFA
+
+#: Bytes of each field by group bit (0 common, 1 time, 2 IMU, 3 GNSS, 4 attitude, 5 INS), then by
+#: field bit, from VectorNav's SDK 0.99 (the manual, section 8, lists the common group); a field not
+#: listed has no fixed size, and a register asking for it is refused.
+BINARY_SIZES = {
+    0: (8, 8, 8, 12, 16, 12, 24, 12, 12, 24, 20, 28, 2, 4, 8),
+    1: (8, 8, 8, 2, 8, 8, 8, 4, 4, 1),
+    2: (2, 12, 12, 12, 4, 4, 16, 12, 12, 12, 12, 2, 40),
+    3: (8, 8, 2, 1, 1, 24, 24, 12, 12, 12, 4, 4, 2, 28),
+    4: (2, 12, 16, 36, 12, 12, 12, 12, 12, 12, 28, 24, 12, 4),
+    5: (2, 24, 24, 12, 12, 12, 12, 12, 12, 4, 4, 68, 64),
+}
+
+#: (group bit, field bit) -> (value name, little-endian struct format) of the fields the simulator
+#: fills; the others are sent as zeros. Common MagPres and IMU Mag are compensated as the ASCII
+#: output is, IMU UncompMag is the raw field.
+BINARY_FIELDS = {
+    (0, 0): ("time_startup", "<Q"), (0, 3): ("ypr", "<3f"), (0, 4): ("quat", "<4f"), (0, 5): ("gyro", "<3f"),
+    (0, 8): ("accel", "<3f"), (0, 9): ("imu", "<6f"), (0, 10): ("mag_pres", "<5f"), (0, 11): ("delta", "<7f"),
+    (0, 12): ("ins_status", "<H"), (1, 0): ("time_startup", "<Q"), (2, 1): ("mag_uncomp", "<3f"),
+    (2, 2): ("accel_uncomp", "<3f"), (2, 3): ("gyro_uncomp", "<3f"), (2, 4): ("temp", "<f"),
+    (2, 5): ("pressure", "<f"), (2, 8): ("mag", "<3f"), (2, 9): ("accel", "<3f"), (2, 10): ("gyro", "<3f"),
+    (4, 1): ("ypr", "<3f"), (4, 2): ("quat", "<4f"),
+}
+
+
+def bits(mask):
+    """The bits set in ``mask``, lowest first."""
+    return [i for i in range(16) if mask >> i & 1]
+
+
+def _fields(groups, masks):
+    return [(g, f) for g in bits(groups) for f in bits(masks.get(g, 0))]
+
+
+def binary_length(groups, masks):
+    """Bytes of a whole packet (sync byte to CRC) for ``masks`` ({group bit: field mask}), or None
+    when a field has no known size."""
+    sizes = [BINARY_SIZES.get(g, ())[f:f + 1] for g, f in _fields(groups, masks)]
+    if not all(sizes):
+        return None
+    return 2 + 2 * len(bits(groups)) + sum(size[0] for size in sizes) + 2
+
+
+def binary_packet(groups, masks, values):
+    """A whole packet: sync byte, groups, one little-endian field mask per group, the fields in bit
+    order, then the CRC-16 of everything after the sync byte, big-endian."""
+    body = bytearray([groups])
+    for g in bits(groups):
+        body += struct.pack("<H", masks.get(g, 0))
+    for g, f in _fields(groups, masks):
+        name, fmt = BINARY_FIELDS.get((g, f), (None, None))
+        value = values.get(name)
+        if value is None:
+            body += bytes(BINARY_SIZES[g][f])
+        else:
+            body += struct.pack(fmt, *(value if isinstance(value, (tuple, list)) else (value,)))
+    body += struct.pack(">H", crc16(bytes(body)))
+    return bytes([SYNC]) + bytes(body)
