@@ -30,7 +30,7 @@ def test_every_command_lists_its_exit_codes(command):
 
 
 def test_limits_in_the_help_are_the_limits_enforced():
-    from vnhost.clihelp import MAX_SECONDS
+    from vnhost.cli.options import MAX_SECONDS
     text = " ".join(vnhost("check", "--help").stdout.split())
     assert "at least 5, at most {:g}".format(MAX_SECONDS) in text
     too_long = vnhost("check", "--port", "vnsim://?speed=max", "--seconds", "1e9")
@@ -122,7 +122,7 @@ def _verification(passed):
 
 
 def test_a_failed_verification_is_never_beside_passed():
-    from vnhost.summary import describe_report
+    from vnhost.cli.text import describe_report
     text = describe_report(_report(dry_run=True, verification=dict(_verification(False), predicted=True)))
     first = text.splitlines()[0]
     assert "passed" not in first and "FAILS" in first
@@ -131,7 +131,7 @@ def test_a_failed_verification_is_never_beside_passed():
 
 def test_the_summary_says_what_the_device_holds():
     from vnhost.procedure.backup import FOLD_NOTE
-    from vnhost.summary import STILL_MOVING_NOTE, describe_report
+    from vnhost.cli.text import STILL_MOVING_NOTE, describe_report
     folded = describe_report(_report(status="aborted", reason="interrupted", restored=True, notes=[FOLD_NOTE]))
     assert "device: restored from the backup /b.json in folded form" in folded and "same as before" in folded
     plain = describe_report(_report(status="failed", reason="x", restored=True))

@@ -1,14 +1,18 @@
-"""What the command line's help says, taken from what the command line enforces.
+"""The options several commands share, and what the help says, taken from what the CLI enforces.
 
 The limits of numeric options (``Number``, enforced at parsing) and the exit codes each command can
 end with are declared once here and shown by ``--help`` from the same values; errors from an option
-set in the environment name the variable. Light on purpose: ``vnhost --help`` imports it.
+set in the environment name the variable. ``port_options`` and ``state_dir_option`` are the
+``--port``/``--baud`` and ``--state-dir`` of every command that has them. Light on purpose: every
+``--help`` imports it.
 """
 
 import os
 import sys
 
 import click
+
+from ..protocol import BAUD_RATES
 
 #: The longest a check or a recording listens, and a calibration collects: an hour (at 40 Hz,
 #: 144 000 samples) is far past what any of them needs and well inside a Pi's memory.
@@ -105,3 +109,35 @@ def from_env(ctx, param):
 def env_hint(ctx, param):
     envvar = from_env(ctx, param)
     return " (from the environment variable {})".format(envvar) if envvar else ""
+
+
+def check_baud(ctx, param, value):
+    """The ``--baud`` callback: one of the VN-100's rates, or unset."""
+    if value is not None and value not in BAUD_RATES:
+        raise click.BadParameter("{} is not a VN-100 rate ({}){}".format(
+            value, ", ".join(map(str, BAUD_RATES)), env_hint(ctx, param)), ctx, param)
+    return value
+
+
+BAUD_HELP = "Baud rate to try first (env VNHOST_BAUD); others are tried after it."
+
+
+def port_options(func):
+    """``--port`` (required) and ``--baud``, for a command that opens the device."""
+    func = click.option("--baud", type=Number(integer=True), envvar="VNHOST_BAUD", callback=check_baud,
+                        help=BAUD_HELP)(func)
+    func = click.option("--port", "-p", required=True, envvar="VNHOST_PORT", metavar="PORT",
+                        help="Serial device or pyserial URL, e.g. /dev/ttyUSB0 or vnsim:// "
+                             "(env VNHOST_PORT).")(func)
+    return func
+
+
+def state_dir_option(func):
+    return click.option("--state-dir", type=click.Path(file_okay=False), envvar="VNHOST_STATE_DIR", default=None,
+                        help="Where reports, their samples and backups are kept (env VNHOST_STATE_DIR; "
+                             "default ~/.local/share/vnhost).")(func)
+
+
+def json_option(help_text):
+    """``--json``, stored as ``as_json``."""
+    return click.option("--json", "as_json", is_flag=True, help=help_text)

@@ -1,0 +1,116 @@
+"""The ``vnhost`` command line: a thin layer over the library. Results on stdout, diagnostics on stderr.
+
+Exit codes, for every command (``EXIT_CODES``; the first matching class wins):
+
+====  ==========================================================================================
+0     success
+2     usage error
+65    data or result rejected (verification failed, a fit refused, a degraded calibration found)
+66    not enough data to judge (no motion)
+69    no device, or no answer
+74    I/O error, or the device lost mid-run
+75    port busy
+76    protocol error (including a ``$VNERR`` that retries did not clear)
+78    bad configuration (an unknown URL option, say)
+130   interrupted by SIGINT;  143  interrupted by SIGTERM
+====  ==========================================================================================
+
+Commands raise vnhost's errors (``vnhost.errors``); ``main`` is the one place they become exit codes
+and a message on stderr. The package, one module per command family, each imported only when one of
+its commands is used (``lazy.LazyGroup``; a family imports its numpy-using modules in the command's
+body, so that every ``--help`` stays light):
+
+- ``device``: ``info``, ``register read|write``, ``stream``;
+- ``solve``: ``record``, ``fit``, ``verify``, ``plot``;
+- ``calibrate``: ``calibrate``, ``apply``, ``restore``, ``recover``;
+- ``health``: ``check``, ``history``;
+- ``sim``: ``sim`` (the serving itself is ``vnhost.sim.serve``);
+- ``options``: the shared options, and the help built from the limits and exit codes they enforce;
+- ``common``: opening the device (recovery first), the journal, keeping reports, JSON;
+- ``text``: every text printed for a person.
+"""
+
+import logging
+import signal
+
+import click
+
+from .. import __version__
+from ..errors import (ConfigError, Interrupted, NoDeviceError, NotEnoughDataError, PortBusyError, PortError,
+                      ProtocolError, RejectedError, VnhostError, interrupted_text)
+from ..logs import setup as setup_logging
+from .lazy import LazyGroup
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_CODES = (
+    (ConfigError, 78),
+    (PortBusyError, 75),
+    (PortError, 74),
+    (NoDeviceError, 69),
+    (ProtocolError, 76),
+    (RejectedError, 65),
+    (NotEnoughDataError, 66),
+    (VnhostError, 1),
+)
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+COMMANDS = {
+    "info": "device:info", "register": "device:register", "stream": "device:stream",
+    "record": "solve:record", "fit": "solve:fit", "verify": "solve:verify", "plot": "solve:plot",
+    "calibrate": "calibrate:calibrate", "apply": "calibrate:apply", "restore": "calibrate:restore",
+    "recover": "calibrate:recover",
+    "check": "health:check", "history": "health:history",
+    "sim": "sim:sim",
+}
+
+log = logging.getLogger("vnhost")
+
+
+def exit_code(exc):
+    """The exit code for an expected failure."""
+    if isinstance(exc, Interrupted):
+        return EXIT_SIGNAL.get(exc.signum, 130)
+    for cls, code in EXIT_CODES:
+        if isinstance(exc, cls):
+            return code
+    return 1
+
+
+@click.group(cls=LazyGroup, lazy_commands=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="vnhost")
+@click.option("-v", "--verbose", count=True, help="More diagnostics on stderr (repeat for debug).")
+@click.option("-q", "--quiet", count=True, help="Fewer diagnostics on stderr.")
+def cli(verbose, quiet):
+    """Hard- and soft-iron calibration of a VectorNav VN-100 magnetometer (AN012)."""
+    setup_logging(verbose, quiet)
+
+
+def _raise_interrupted(signum, _frame):
+    raise Interrupted(signum)
+
+
+def _error(text, code):
+    if not log.handlers:  # failed before the group's callback ran
+        setup_logging()
+    log.error("%s", text)
+    return code
+
+
+def main(argv=None):
+    """Entry point of the console script: runs the CLI and maps failures to exit codes."""
+    signal.signal(signal.SIGTERM, _raise_interrupted)
+    try:
+        result = cli.main(args=argv, prog_name="vnhost", standalone_mode=False)
+    except click.exceptions.Exit as exc:  # click 7 raises it from --version/--help
+        return exc.exit_code
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        return _error(interrupted_text(signal.SIGINT), EXIT_SIGNAL[signal.SIGINT])
+    except click.ClickException as exc:
+        exc.show()
+        return EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code
+    except VnhostError as exc:
+        return _error(exc, exit_code(exc))
+    except BrokenPipeError:
+        return EXIT_OK
+    return result if isinstance(result, int) else EXIT_OK

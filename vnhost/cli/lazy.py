@@ -1,0 +1,40 @@
+"""A click group whose commands live in modules imported only when a command is looked up.
+
+Click's documented lazy-group pattern (``list_commands`` and ``get_command`` overridden; works on
+click 7.1 through 8.x): ``vnhost calibrate`` imports the calibrate family's module and not the
+others, and no command family imports numpy at import time, so ``vnhost --help`` and
+``vnhost CMD --help`` stay light. The help lists each command's first sentence whole.
+"""
+
+import importlib
+
+import click
+
+
+class LazyGroup(click.Group):
+    """``lazy_commands``: command name -> ``"module:attribute"``, the module relative to this package."""
+
+    def __init__(self, *args, lazy_commands=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.lazy_commands = dict(lazy_commands or {})
+
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(self.lazy_commands))
+
+    def get_command(self, ctx, name):
+        if name in self.lazy_commands and name not in self.commands:
+            module, attribute = self.lazy_commands[name].split(":")
+            command = getattr(importlib.import_module("." + module, __package__), attribute)
+            self.add_command(command, name)
+        return super().get_command(ctx, name)
+
+    def format_commands(self, ctx, formatter):
+        """Each command's first sentence whole, wrapped to the terminal (never cut mid-sentence)."""
+        rows = []
+        for name in self.list_commands(ctx):
+            command = self.get_command(ctx, name)
+            if command is not None and not getattr(command, "hidden", False):
+                rows.append((name, command.get_short_help_str(limit=1000)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)

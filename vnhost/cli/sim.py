@@ -1,0 +1,63 @@
+"""``vnhost sim``: a simulated VN-100 on a new pseudo-terminal, for trying vnhost (or anything) without hardware.
+
+Its options are the simulator's own table (``sim.options.OPTIONS``, shared with the ``vnsim://``
+URL), so a new simulator option appears here without a line of CLI; the serving is the
+simulator's (``sim.serve``, imported when the command runs: the simulated device needs numpy).
+"""
+
+import signal
+import sys
+
+import click
+
+from ..sim.options import OPTIONS
+from .options import exits
+
+HELP = "Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line."
+
+
+def _default_text(value):
+    """An option's default as it is typed (``0,0,0``, ``off``, ``none``), not as Python prints it."""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, (tuple, list)):
+        return ",".join("{:g}".format(v) for v in value)
+    if isinstance(value, float):
+        return "{:g}".format(value)
+    return "none" if value is None else str(value)
+
+
+def _sim_options(func):
+    for option in reversed(OPTIONS):
+        choices = getattr(option.parse, "choices", None)
+        text = option.help
+        if option.name == "speed":  # a pty runs in real time: virtual time works in-process only
+            text = "simulated seconds per wall second, a positive number (max, virtual time, works " \
+                   "in-process only: vnsim://?speed=max)"
+        func = click.option("--" + option.name.replace("_", "-"), option.name, default=None,
+                            metavar="|".join(choices) if choices else "VALUE",
+                            help="{} (default: {}).".format(text, _default_text(option.default)))(func)
+    return func
+
+
+@exits(78, e0="stopped by SIGINT or SIGTERM, or the simulated device unplugged (close_at)",
+       e78="an unknown or bad option (speed max: in-process only)",
+       e130="interrupted before serving", e143="interrupted before serving")
+@click.command("sim", help=HELP + """
+
+    Times in options are simulated seconds from the start. The simulator serves until SIGINT or
+    SIGTERM (exit 0), or until the simulated device is unplugged (close_at).""")
+@_sim_options
+@click.option("--truth-out", type=click.Path(dir_okay=False, writable=True), default=None,
+              help="When stopping, write the true parameters and remaining error here (JSON).")
+def sim(truth_out, **options):
+    from ..sim.serve import serve
+    stop = []
+
+    def ready(path):
+        signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+        signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+        click.echo(path)
+        sys.stdout.flush()
+
+    serve({k: v for k, v in options.items() if v is not None}, ready, lambda: bool(stop), truth_out)

@@ -1,0 +1,228 @@
+"""Every text the commands print for a person (``--json`` prints the data these read instead).
+
+The JSON report of a calibration or a check is the record; ``describe_report`` and ``describe_check``
+are its reading. They say in words what the device holds now (unchanged, calibrated, restored,
+restored in folded form and why), never print a bare "passed" beside a verification that failed, and
+turn each note into what it means for the person: act, or nothing to do. The rest are the other
+commands' outputs: ``vnhost info``, a register, an asynchronous line, a host fit, a verification of a
+recording, the history's table. Pure functions of the data (no I/O, no numpy).
+"""
+
+import math
+
+from ..procedure.backup import FOLD_NOTE
+from ..protocol import ASYNC_TYPES
+from ..registers import MagCalControl
+
+STILL_MOVING_NOTE = "the device was still moving when the settings were written to flash"
+
+
+def describe_verification(v):
+    """One line of the verification metrics, as calibrate and check print them."""
+    return "norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading bound {:.2f} deg".format(
+        v["norm_std_pct"], v["norm_half_range_pct"], "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
+        "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"], v["heading_error_bound_deg"])
+
+
+def device_outcome(r):
+    """What the device holds now, in one sentence."""
+    rollback_failed = [n for n in r["notes"] if n.startswith(("rollback incomplete", "the port failed"))]
+    if rollback_failed:
+        return "NOT restored: " + "; ".join(rollback_failed)
+    if r["restored"]:
+        text = "restored from the backup {}".format(r["backup"])
+        if FOLD_NOTE in r["notes"]:
+            text += (" in folded form: the on-board solution it used (register 47) is read-only and the reset "
+                     "cleared it, so it was folded into register 23 and HSIOutput set to register 23 only; "
+                     "the output is the same as before (vnhost info shows the folded values)")
+        else:
+            text += ": the output is as it was"
+        return text
+    if r["status"] == "passed" and r["dry_run"]:
+        return "unchanged (a dry run writes nothing)"
+    if r["status"] == "passed" and r["applied"]:
+        return "calibrated: the solution is in register 23, HSIOutput register 23 only; " + (
+            "written to flash, so it survives a reset" if r["persisted"] else
+            "NOT written to flash: it lasts until the next reset or power cycle")
+    return "unchanged: nothing had been written to it"
+
+
+def _note(n, r):
+    """A note, with what it means for the person."""
+    if n == FOLD_NOTE:
+        return None  # said in the device line
+    if n == STILL_MOVING_NOTE:
+        return (n + ": the calibration is saved all the same; WNV while moving may disturb the attitude filter "
+                "for a moment, so if the attitude output looks off, power-cycle the sensor (nothing to redo)")
+    for prefix, passed, failed in _CONSEQUENCES:
+        if n.startswith(prefix):
+            said = passed if r["status"] == "passed" else failed
+            return n + (" (" + said + ")" if said else "")
+    return n
+
+
+# What a note asks of the person (when the run passed, when it did not); None: the note says it.
+_CONSEQUENCES = (
+    ("collection ended early by the operator", "nothing to do", "nothing to do: the failure says why"),
+    ("collection ended at the time limit", "nothing to do",
+     "turn the device through more orientations, or give a longer --timeout"),
+    ("dry run: the output carried the on-board solution", "nothing to do: how the dry run saw the raw field",
+     None),
+    ("not written to flash, as asked", "to keep it, run calibrate again and press Enter at the last prompt",
+     None),
+)
+
+
+def _headline(r):
+    v = r.get("verification")
+    if r["status"] == "passed" and v is not None and not v.get("passed", True):
+        # the report's status is another module's business; the text does not call this a pass
+        return "status: dry run finished, but the verification it predicts FAILS" if r["dry_run"] else \
+            "status: verification FAILED"
+    return "status: {}{}".format(r["status"], " ({})".format(r["reason"]) if r["reason"] else "")
+
+
+def describe_report(r):
+    """A calibration report for a person."""
+    lines = [_headline(r), r["message"], "device: " + device_outcome(r)]
+    if r["source"]:
+        lines.append("source: {} ({})".format(r["source"], r["source_reason"]))
+    v = r["verification"]
+    if v:
+        label = "predicted verification" if v.get("predicted") or r["dry_run"] else "verification"
+        lines.append("{}: {}{}".format(label, describe_verification(v), "" if v.get("passed", True) else ": FAILED"))
+    if r["solution"]:
+        lines.append("register 23: C = {} B = {}".format(
+            [[round(x, 6) for x in row] for row in r["solution"]["C"]], [round(x, 6) for x in r["solution"]["B"]]))
+    lines.append("applied: {}, persisted: {}, restored: {}, backup: {}".format(
+        r["applied"], r["persisted"], r["restored"], r["backup"]))
+    lines += ["note: " + n for n in (_note(n, r) for n in r["notes"]) if n]
+    return "\n".join(lines)
+
+
+def residual_text(gauss):
+    """A residual hard iron in the one unit ``vnhost history`` uses too (mG)."""
+    parts = ["%+.1f" % (1000.0 * x) if round(1000.0 * x, 1) != 0 else "0.0" for x in gauss]
+    return "{:.1f} mG [{}] mG".format(1000.0 * math.sqrt(sum(x * x for x in gauss)), "  ".join(parts))
+
+
+def describe_check(report):
+    """A check report for a person."""
+    lines = ["status: {}".format(report["status"]), report["message"]]
+    v = report["verification"]
+    if v:
+        lines.append(describe_verification(v))
+    if report.get("residual_hard_iron") is not None:
+        lines.append("residual hard iron: " + residual_text(report["residual_hard_iron"]))
+    lines.append("samples: {} over {:.0f} s ({}); the field turned {:.0f} deg".format(
+        report["samples"], report["seconds"], report["source"], report["sweep_deg"]))
+    lines.append("device: unchanged (a check writes nothing)")
+    return "\n".join(lines)
+
+
+def _matrix_lines(solution, indent="    "):
+    if solution is None:
+        return [indent + "(not on this device)"]
+    rows = ["{}C = [{}]".format(indent, "  ".join("%+.6f" % v for v in solution["C"][0]))]
+    rows += ["{}    [{}]".format(indent, "  ".join("%+.6f" % v for v in row)) for row in solution["C"][1:]]
+    rows.append("{}B = [{}] G".format(indent, "  ".join("%+.6f" % v for v in solution["B"])))
+    return rows
+
+
+def describe_device(summary, generation):
+    """``vnhost info``'s JSON for a person."""
+    lines = [
+        "model:              {}".format(summary["model"]),
+        "hardware revision:  {}".format(summary["hardware_revision"]),
+        "serial number:      {}".format(summary["serial_number"]),
+        "firmware:           {} ({}.x)".format(summary["firmware"], generation),
+        "baud:               {}".format(summary["baud"]),
+        "async output:       {} at {} Hz".format(
+            "VN" + ASYNC_TYPES[summary["async_type"]] if ASYNC_TYPES.get(summary["async_type"])
+            else summary["async_type"], summary["async_rate"]),
+    ]
+    control = summary["mag_cal_control"]
+    if control is not None:
+        value = MagCalControl(**control)
+        mode, output = value.mode(generation), value.output(generation)
+        lines.append("register 44:        HSIMode {} ({}), HSIOutput {} ({}), ConvergeRate {}".format(
+            value.hsi_mode, mode.value if mode else "undefined on this firmware",
+            value.hsi_output, output.value if output else "undefined on this firmware",
+            value.converge_rate))
+    lines.append("register 23 (magnetometer compensation, m_comp = C (m - B)):")
+    lines += _matrix_lines(summary["mag_compensation"])
+    lines.append("register 47 (calculated on board):")
+    lines += _matrix_lines(summary["calculated_mag_cal"])
+    return "\n".join(lines)
+
+
+def describe_register(cls, values):
+    """A register's fields, one a line."""
+    return "\n".join(["register {} ({})".format(cls.id, cls.title)]
+                     + ["  {}: {}".format(key, item) for key, item in values.items()])
+
+
+def describe_async(message, t):
+    """One asynchronous message on one line, ``t`` seconds from the start."""
+    parts = []
+    for key, value in message.values.items():
+        if isinstance(value, tuple):
+            value = " ".join("%+.4f" % v if isinstance(v, float) else str(v) for v in value)
+        parts.append("{}={}".format(key, value))
+    return "{:9.3f} VN{} {}".format(t or 0.0, message.kind, " ".join(parts))
+
+
+MODEL_NAMES = {3: "offsets only", 6: "diagonal", 9: "symmetric", 12: "aligned with gravity"}
+
+
+def describe_solution(data):
+    """A host fit (``vnhost fit``'s JSON) for a person."""
+    rows = ["model {} ({}), {} samples used, {} removed".format(
+        data["model"], MODEL_NAMES[data["model"]], data["samples_used"], data["removed"]["samples"])]
+    rows.append("C = " + "\n    ".join("[" + "  ".join("%+.6f" % v for v in row) + "]" for row in data["C"]))
+    rows.append("B = [" + "  ".join("%+.6f" % v for v in data["B"]) + "] " + data["units"])
+    rows.append("field radius {:.6g} {}".format(data["radius"], data["units"]))
+    rows.append("norm spread after: {:.2f} % (1 sigma), {:.2f} % (half-range): AN012 {}".format(
+        data["norm_std_pct"], data["norm_half_range_pct"], "pass" if data["an012_pass"] else "fail"))
+    rows.append("predicted heading error: {:.2f} deg (2 sigma, worst attitude)".format(
+        data["predicted_heading_error_deg"]))
+    if data.get("alignment"):
+        a = data["alignment"]
+        if a["observable"]:
+            rows.append("aligned with gravity: rotation {:.2f} deg, dip {:.2f} deg, dip spread {:.2f} -> {:.2f} deg"
+                        .format(a["rotation_deg"], a["dip_deg_after"], a["dip_spread_deg_before"],
+                                a["dip_spread_deg_after"]))
+    return "\n".join(rows)
+
+
+def describe_metrics(result, max_norm_variation):
+    """AN012's check of a recording (``vnhost verify``'s JSON) for a person."""
+    lines = ["samples: {}".format(result["samples"]),
+             "norm: median {:.6g}, spread {:.2f} % (1 sigma), {:.2f} % (half-range)".format(
+                 result["norm_median"], result["norm_std_pct"], result["norm_half_range_pct"])]
+    if result["dip_deg"] is not None:
+        lines.append("dip: {:.2f} deg, spread {:.2f} deg".format(result["dip_deg"], result["dip_spread_deg"]))
+    lines.append("heading error bound: {:.2f} deg".format(result["heading_error_bound_deg"]))
+    lines.append("AN012 (norm varies < {} %): {}".format(max_norm_variation,
+                                                        "pass" if result["an012_pass"] else "fail"))
+    return "\n".join(lines)
+
+
+_HISTORY_ROW = "  {:<20} {:<9} {:<17} {:>10} {:>8} {:>9}  {}"
+
+
+def describe_trend(serial, rows, last):
+    """One sensor's trend (``vnhost history``): a count, the last ``last`` rows, the latest flags."""
+    flagged = [r for r in rows if r["flags"]]
+    lines = ["sensor {}: {} reports, {} flagged".format(serial, len(rows), len(flagged)),
+             _HISTORY_ROW.format("time (UTC)", "kind", "status", "hard iron", "norm", "heading", "drift")]
+    for r in rows[-last:]:
+        lines.append(_HISTORY_ROW.format(
+            (r["time"] or "?")[:19].replace("T", " "), r["kind"], r["status"] or "?",
+            "-" if r["hard_iron_mG"] is None else "%.1f mG" % r["hard_iron_mG"],
+            "-" if r["norm_half_range_pct"] is None else "%.2f %%" % r["norm_half_range_pct"],
+            "-" if r["heading_error_bound_deg"] is None else "%.2f deg" % r["heading_error_bound_deg"],
+            "; ".join(r["flags"])))
+    if rows[-1]["flags"]:
+        lines.append("  latest: {}".format("; ".join(rows[-1]["flags"])))
+    return "\n".join(lines)
