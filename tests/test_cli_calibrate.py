@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from fakes import FakeVN100, serve_on_pty
 from test_cli import SimProcess, vnhost
 from vnhost.sim.truth import effective
 
@@ -51,6 +52,20 @@ def test_planar_is_refused_with_65(tmp_path):
 def test_no_device_is_69(tmp_path):
     result = vnhost("calibrate", "--port", "/dev/nonexistent-vnhost", "--yes", "--backup-dir", str(tmp_path))
     assert result.returncode == 69 and "Traceback" not in result.stderr
+
+
+def test_without_register_3_info_shows_what_it_can_and_calibrate_refuses(tmp_path):
+    fake = FakeVN100()
+    del fake.registers[3]
+    missing = "register 3 (Serial Number) is not on this device"
+    with serve_on_pty(fake) as path:
+        info = vnhost("info", "--port", path, "--json", timeout=120)
+        result = vnhost("calibrate", "--port", path, "--yes", "--state-dir", str(tmp_path), timeout=120)
+    assert info.returncode == 0 and json.loads(info.stdout)["serial_number"] is None
+    assert missing in info.stderr
+    assert result.returncode == 76 and "Traceback" not in result.stderr
+    assert missing + ": calibrate needs it" in result.stderr and "nothing was written" in result.stderr
+    assert not [c for c in fake.sent_to_device if c.startswith("VNWRG") or c.startswith("VNWNV")]
 
 
 def test_dry_run_writes_nothing_and_reports_a_prediction(tmp_path):

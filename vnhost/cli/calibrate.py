@@ -11,7 +11,7 @@ import sys
 import click
 
 from ..device import Device
-from ..errors import RejectedError
+from ..errors import ProtocolError, RejectedError
 from ..procedure.journal import Journal, in_process, recover as complete
 from ..ui import LogUI, TerminalUI
 from .common import journal, keep, open_device, state_dir_or_default, to_json
@@ -19,11 +19,18 @@ from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, ex
                       port_options, state_dir_option)
 from .text import describe_report
 
+#: The one rule for a device that lacks register 3: ``info`` shows what it can and says what is
+#: missing; ``calibrate`` refuses before it writes anything, with this.
+NO_SERIAL_NUMBER = ("register 3 (Serial Number) is not on this device: calibrate needs it to tell the same "
+                    "device from another after a replug and to file its backup and history "
+                    "(vnhost info shows what the device has); nothing was written")
+
 
 @exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
        e65="rejected (verification failed, planar motion...); device restored",
        e66="not enough motion, or a heading too uncertain to write; the device is restored",
        e74="I/O error, or the device lost mid-run (vnhost restore BACKUP)",
+       e76="protocol error, or a device without register 3 (Serial Number); nothing is written",
        e130="interrupted by SIGINT (Ctrl-C); the device is restored",
        e143="interrupted by SIGTERM; the device is restored")
 @click.command()
@@ -74,6 +81,8 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     state_dir = state_dir_or_default(state_dir)
     backup_dir = backup_dir or os.path.join(state_dir, "backups")
     with open_device(port, baud, state_dir) as device:
+        if device.info.serial_number is None:
+            raise ProtocolError(NO_SERIAL_NUMBER)
         runner = Runner(device, options, backup_dir, ui, port=port, journal=journal(state_dir),
                         replug_grace=replug_grace)
         report = runner.run()

@@ -50,8 +50,9 @@ def device_summary(device):
 def info(port, baud, as_json):
     """Identify the device and show its magnetometer calibration registers (23, 44, 47).
 
-    Shows what it can read: a register the device lacks is shown as None (null in JSON) with a
-    warning on stderr, where calibrate refuses to start without it."""
+    Shows what it can read and says what is missing: a register the device lacks reads as None
+    (null in JSON), and a warning on stderr names a missing identity register. calibrate, by
+    contrast, refuses to start without register 3 (Serial Number)."""
     with open_device(port, baud) as device:
         summary = device_summary(device)
     click.echo(to_json(summary) if as_json else describe_device(summary, device.generation))
