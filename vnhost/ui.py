@@ -2,12 +2,20 @@
 
 At a terminal one line is rewritten in place; elsewhere a line every few seconds. ``TerminalUI``
 and ``LogUI`` are the front ends the calibration runner talks to (``event``, ``prompt``,
-``enter_pressed``); a host controller can pass its own.
+``enter_pressed``); a host controller can pass its own. It measures coverage (numpy), so the
+commands import it when they run, not for ``--help``.
 """
 
 import logging
 import os
+import select
 import sys
+
+import numpy as np
+
+from .procedure.machine import TARGET_PREDICTED_DEG, VERIFY_SECONDS
+from .solver.coverage import coverage
+from .solver.ellipsoid import sphere_seed
 
 log = logging.getLogger("vnhost")
 _INTERRUPTED = object()
@@ -69,9 +77,7 @@ def fit(text, width):
 
 
 def coverage_text(mags):
-    import numpy as np
-    from .solver.coverage import coverage
-    from .solver.ellipsoid import sphere_seed
+    """AN012's bins and the finer grid seen so far, for a recording's progress line."""
     X = np.asarray(mags, float)
     centre = sphere_seed(X)[0] if len(X) >= 10 else X.mean(axis=0)
     cov = coverage(X, centre)
@@ -143,8 +149,6 @@ class TerminalUI:
         """What the terminal gives in one read (a line, in canonical mode; b"" at the end of input),
         ``_INTERRUPTED`` once a signal arrived, None when nothing came within ``timeout`` (None: no
         limit)."""
-        import os
-        import select
         try:
             fd = self.stdin.fileno()
         except (AttributeError, ValueError, OSError):
@@ -187,7 +191,6 @@ class LogUI:
 
 def live_line(machine):
     """The live line while collecting, and the advice (None once there is nothing to advise)."""
-    from .procedure.machine import TARGET_PREDICTED_DEG, VERIFY_SECONDS
     cov = machine.coverage
     if machine.phase == "verify":   # fresh data: its own coverage, not the bins collection filled
         return ("verifying on fresh data: {:.0f} of {:.0f} s, grid {:.0f} %, progress {} %".format(

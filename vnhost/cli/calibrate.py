@@ -13,7 +13,6 @@ import click
 from ..device import Device
 from ..errors import ProtocolError, RejectedError
 from ..procedure.journal import Journal, in_process, recover as complete
-from ..ui import LogUI, TerminalUI
 from .common import journal, keep, open_device, state_dir_or_default, to_json
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, exits, json_option, number_option,
                       port_options, state_dir_option)
@@ -72,6 +71,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     """
     from ..procedure.machine import Options
     from ..procedure.runner import Runner
+    from ..ui import LogUI, TerminalUI
     interactive = not yes and sys.stdin.isatty() and sys.stderr.isatty()
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
                       max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,

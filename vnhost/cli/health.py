@@ -9,7 +9,6 @@ import click
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..history import by_serial, load, trend
-from ..ui import Progress
 from .common import keep, log, open_device, state_dir_or_default, to_json
 from .options import MAX_SECONDS, PORT_CODES, Number, exits, json_option, number_option, port_options, state_dir_option
 from .text import describe_check, describe_trend
@@ -35,6 +34,7 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
     """
     from ..check import check as measure
     from ..solver.coverage import sweep_deg
+    from ..ui import Progress
     progress = Progress()
     with open_device(port, baud) as device:
         def show(elapsed, mags):
