@@ -43,25 +43,28 @@ def test_version_and_module_entry():
     assert result.returncode == 0 and "vnhost" in result.stdout
 
 
-def test_help_does_not_import_numpy():
-    code = ("import sys\nfrom vnhost import cli\n"
-            "commands = [[name] for name in cli.COMMANDS] + [['register', 'read'], ['register', 'write']]\n"
-            "assert len(commands) > 10\n"
-            "for args in [['--help']] + [c + ['--help'] for c in commands] + [['history', '--state-dir', '/nonexistent']]:\n"
-            "    assert cli.main(args) == 0, args\n"
-            "    assert 'numpy' not in sys.modules, 'numpy imported by vnhost %s' % ' '.join(args)\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+def in_fresh_python(code):
+    """Run ``code`` in a new interpreter (nothing imported yet) after ``import sys; from vnhost import cli``."""
+    result = subprocess.run([sys.executable, "-c", "import sys\nfrom vnhost import cli\n" + code],
+                            capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+def test_help_does_not_import_numpy():
+    in_fresh_python(
+        "commands = [[name] for name in cli.COMMANDS] + [['register', 'read'], ['register', 'write']]\n"
+        "assert len(commands) > 10\n"
+        "for args in [['--help']] + [c + ['--help'] for c in commands] + [['history', '--state-dir', '/nonexistent']]:\n"
+        "    assert cli.main(args) == 0, args\n"
+        "    assert 'numpy' not in sys.modules, 'numpy imported by vnhost %s' % ' '.join(args)\n")
 
 
 def test_a_command_loads_its_own_family_only():
-    code = ("import sys\nfrom vnhost import cli\n"
-            "assert cli.main(['info', '--help']) == 0\n"
-            "loaded = sorted(m for m in sys.modules if m.startswith('vnhost.cli.'))\n"
-            "assert 'vnhost.cli.device' in loaded and not {'vnhost.cli.calibrate', 'vnhost.cli.solve', "
-            "'vnhost.cli.health', 'vnhost.cli.sim'} & set(loaded), loaded\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 0, result.stderr
+    in_fresh_python(
+        "assert cli.main(['info', '--help']) == 0\n"
+        "loaded = {m for m in sys.modules if m.startswith('vnhost.cli.')}\n"
+        "assert 'vnhost.cli.device' in loaded, loaded\n"
+        "assert not {'vnhost.cli.calibrate', 'vnhost.cli.solve', 'vnhost.cli.health', 'vnhost.cli.sim'} & loaded, loaded\n")
 
 
 @pytest.mark.parametrize("profile", ["fw1", "fw2", "fw3"])
