@@ -83,7 +83,10 @@ def test_fit_reads_magneto_style_counts():
 
 @pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_record_restores_the_registers_when_interrupted(signum, code):
-    with SimProcess("--speed", "10") as sim:
+    # held still (motion only after an estimator reset, which a recording never asks for): a device
+    # turning would move register 47 between the test's look and the recording's backup, and the
+    # recording would then rightly put it back in folded form, not as the test saw it
+    with SimProcess("--speed", "10", "--motion-start", "reset") as sim:
         before = json.loads(vnhost("info", "--port", sim.path, "--json").stdout)
         # as from a terminal: SIGINT at its default (a parent, or a shell's background job, may have
         # it ignored, and an ignored signal stays ignored across exec)
