@@ -6,7 +6,8 @@ the vertical's error included), so any other solution's error is at most its hea
 from the host fit plus that: the prediction of a candidate is the worst over attitudes of
 ``|difference| + PREDICTION_SIGMAS sigma``, which for the host fit itself is its own prediction.
 With ``--source auto`` the candidate with the smallest prediction is written, whichever was ready
-first; ``onboard`` and ``host`` restrict the choice. Also what the report says of the choice: the
+first; ``onboard`` and ``host`` restrict the choice. ``candidates`` makes them (each validated),
+``decide`` returns (solution, source, reason). Also what the report says of the choice: the
 alignment behind it, and why a candidate too uncertain is not written. Pure functions, no I/O.
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from ..geometry import attitude_grid, headings
 from ..solver.fit import PREDICTION_SIGMAS
+from .validation import implausible
 
 #: source: "host", "onboard" or "onboard+gravity"; C, B for the raw field; predicted: degrees;
 #: rotation_cov: the mean square error of the rotation left in C (rad^2); why: a sentence.
@@ -57,6 +59,51 @@ def choose(candidates, source="auto"):
     if best.why:
         reason += "; " + best.why
     return best, reason
+
+
+def candidates(host, host_raw, onboard_raw, raw_data):
+    """(the solutions that may be written, each with the heading error it is predicted to leave;
+    the notes that say why any was left out). ``host`` is the solver's Solution, ``host_raw`` and
+    ``onboard_raw`` (C, B) for the raw field (``onboard_raw`` None without one), ``raw_data`` the
+    raw samples they are validated and aligned on."""
+    from ..solver.align import SIGNIFICANCE, align, left_in
+    dip = host.basis[2]      # the dip the host prediction was taken at
+    out, notes = [], []
+    problem = implausible(*host_raw, raw=raw_data.mag)
+    if problem:
+        notes.append("the host solution fails validation: " + problem)
+    else:
+        out.append(Candidate("host", *host_raw, host.predicted_heading_error_deg, host.rotation_cov,
+                             "; ".join(n for n in host.notes if "alignment with gravity" in n)))
+    notes.extend((host.alignment or {}).get("notes", []))
+    if onboard_raw is None:
+        return out, notes
+    problem = implausible(*onboard_raw, raw=raw_data.mag)
+    if problem:
+        notes.append("the on-board solution fails validation: " + problem)
+        return out, notes
+    if host.model < 9:
+        notes.append("the on-board solution was not used: the data support only model {} (the soft iron is "
+                     "not observable from them)".format(host.model))
+        return out, notes
+    C, B = onboard_raw
+    a = align(C, B, raw_data) if raw_data.accel is not None else None
+    out.append(Candidate("onboard", C, B, predicted((C, B), host_raw, host.heading_sigma_deg, dip), left_in(a), ""))
+    if a and a["compose"]:
+        C2 = np.array(a["rotation"]) @ C
+        out.append(Candidate("onboard+gravity", C2, B, predicted((C2, B), host_raw, host.heading_sigma_deg, dip),
+                             np.array(a["covariance"]),
+                             "the alignment with gravity found a rotation of {:.2f} deg ({:.1f} sigma, at least "
+                             "{:.0f}) left in the on-board solution, composed onto it".format(
+                                 a["rotation_deg"], a["significance"], SIGNIFICANCE)))
+    return out, notes
+
+
+def decide(candidates, source="auto"):
+    """(solution, source, reason): the candidate ``choose`` picks (None when none is allowed), the
+    source it is from, and why (a sentence for the report)."""
+    best, reason = choose(candidates, source)
+    return best, (best.source if best is not None else None), reason
 
 
 def alignment_report(aligned, composed):

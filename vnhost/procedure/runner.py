@@ -152,7 +152,7 @@ class Runner:
                         "WNV after verification"])
         if isinstance(action, Persist) and self.entry is not None:
             from .backup import encode_registers
-            value, control = m._applied_values
+            value, control = m.applied_values
             self.entry.update(phase="persist", applied=encode_registers({type(value): value,
                                                                          type(control): control}))
 

@@ -47,6 +47,11 @@ DEFAULT_DIP_DEG = 60.0           # for the heading prediction when nothing measu
 PREDICTION_SIGMAS = 2.0          # predicted heading error: 2 sigma at the worst attitude
 
 
+class PlanarMotion(RejectedError):
+    """A fit refused because the field direction stayed in one plane (the device turned about one
+    axis only): offsets in that plane are all such data can support (``planar_offsets``)."""
+
+
 @dataclass
 class Solution:
     C: np.ndarray
@@ -216,30 +221,33 @@ def fit(samples, model="auto", dip_deg=None, robust=True):
     refusals = []
     chosen = None
     U = directions(X, b1)
+    planar = plane_axis(U) is not None   # then every refusal _why words is for planar motion
     full_rms = None
     for m in wanted:
         W_start = W1 if m == 9 else (np.diag(np.diag(W1)) if m == 6 else np.cbrt(abs(np.linalg.det(W1))) * np.eye(3))
         b, W, r, J, _, _ = geometric_fit(m, X, b1, W_start, R0)
         if not (np.all(np.isfinite(W)) and np.all(np.isfinite(b))) or np.linalg.det(W) <= 0:
-            refusals.append((m, "the fit did not converge to an ellipsoid"))
+            refusals.append((m, "the fit did not converge to an ellipsoid", False))
             continue
         rms = float(np.sqrt(np.mean(r * r)))
         if m == 9:
             full_rms = rms
         elif full_rms is not None and rms > MAX_MISFIT * full_rms:
-            refusals.append((m, _why(m, {}, U, misfit=rms / full_rms)))
+            refusals.append((m, _why(m, {}, U, misfit=rms / full_rms), planar))
             continue
         dil, cov_unit = _dilution(PARAMETERS[m], J, R0)
         if cov_unit is None or not all(d <= MAX_DILUTION for d in dil.values()):
-            refusals.append((m, _why(m, dil, U)))
+            refusals.append((m, _why(m, dil, U), planar))
             continue
         chosen = (m, b, W, r, J, dil, cov_unit)
         break
     if chosen is None:
-        raise RejectedError("no model is supported by this data: " + refusals[-1][1] if len(wanted) > 1
-                            else "model {} is not supported by this data: {}".format(wanted[0], refusals[0][1]))
+        _, why, is_planar = refusals[-1] if len(wanted) > 1 else refusals[0]
+        error = PlanarMotion if is_planar else RejectedError
+        raise error("no model is supported by this data: " + why if len(wanted) > 1
+                    else "model {} is not supported by this data: {}".format(wanted[0], why))
     m, b, W, r, J, dil, cov_unit = chosen
-    notes = ["model {} refused: {}".format(mm, why) for mm, why in refusals]
+    notes = ["model {} refused: {}".format(mm, why) for mm, why, _ in refusals]
     dof = max(len(X) - J.shape[1], 1)
     noise = float(math.sqrt(float(r @ r) / dof))
     cov = cov_unit * noise ** 2

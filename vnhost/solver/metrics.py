@@ -14,10 +14,10 @@ import math
 import numpy as np
 
 from .align import MAG_DIRECTION_NOISE, dip_angles
+from .fit import DEFAULT_DIP_DEG
 from .vertical import vertical
 
 MAX_NORM_VARIATION_PCT = 1.0     # AN012: "varying by less than 1 %"
-DEFAULT_DIP_DEG = 60.0
 
 
 def compensate(X, C, B):

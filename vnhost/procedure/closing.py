@@ -1,0 +1,207 @@
+"""The calibration machine's last phases: solve, apply, verify, persist.
+
+A mixin of ``machine.Calibration`` (whose ``__init__`` holds all the state). Solve takes the
+collected samples back to the raw field (``frames``), refuses what the data cannot support, and
+lets ``choice`` pick among the validated candidates; apply writes register 23 (``frames``) and
+HSIOutput; verify judges fresh data with ``validation``'s one pass rule; persist asks for stillness,
+checks that registers 23 and 44 still hold what was verified, and sends WNV.
+"""
+
+import numpy as np
+
+from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError, RejectedError
+from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
+from .backup import same
+from .choice import alignment_report, candidates, decide, uncertain
+from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
+from .frames import register23, to_raw
+from .limits import (MIN_SOLVE_SAMPLES, MIN_VERIFY_GRID_PCT, MIN_VERIFY_SAMPLES, STILL_RATE, STILL_WAIT_SECONDS,
+                     VERIFY_SECONDS)
+from .streams import stream_restores
+from .validation import failed_words, verification
+
+#: Share of the progress bar verification may fill (from PROGRESS["verify"]), as its seconds pass.
+VERIFY_PROGRESS_SPAN = 19
+
+
+class Closing:
+    """Solve to persist (see the module docstring)."""
+
+    # ---- solve: validate and choose -----------------------------------------------------------
+
+    def _frame_raw(self, C, B):
+        """A solution for the field after register 23, as one for the raw field (composed)."""
+        return to_raw(self.saved[MagCompensation], C, B)
+
+    def _solve(self, now, reg47):
+        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
+        from ..solver.fit import PlanarMotion, rotation_note
+        self._enter("solve", now)
+        data = self._arrays()
+        raw_data = self.collected = self._raw_samples(data)
+        turned = sweep_deg(data.mag)
+        if len(raw_data) < MIN_SOLVE_SAMPLES or turned < MIN_SWEEP_DEG:
+            raise Failure("not_enough_motion", "not enough motion to calibrate: {} samples, the field turned {:.0f} "
+                          "deg in the device's frame (at least {} samples and {:.0f} deg); nothing was applied".format(
+                              len(raw_data), turned, MIN_SOLVE_SAMPLES, MIN_SWEEP_DEG), NotEnoughDataError)
+        if reg47 is not None:
+            self.onboard_raw = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
+        if self.host is None:
+            # one observability test for every source: what the host fit cannot support, the on-board
+            # solution is not taken from either
+            refusal = self.host_refusal or RejectedError("not enough data for a host fit")
+            if isinstance(refusal, PlanarMotion):
+                if self.options.allow_offsets_only:
+                    return self._offsets_only(now, raw_data)
+                raise Failure("planar_motion", str(refusal))
+            raise Failure("host_fit_refused", "{}; the on-board solution is not judged on data that cannot "
+                                              "support a fit".format(refusal))
+        self.host_raw = (self.host.C, self.host.B) if self.options.dry_run else \
+            self._frame_raw(self.host.C, self.host.B)
+        aligned = self.host.alignment or {}
+        if aligned.get("implausible"):
+            raise Failure("rotation_implausible", rotation_note(aligned))
+        self.candidates, notes = candidates(self.host, self.host_raw, self.onboard_raw, raw_data)
+        self.alignment = alignment_report(self.host.alignment, self.host.model == 12)
+        self.notes.extend(notes)
+        best, self.source, self.source_reason = decide(self.candidates, self.options.source)
+        if best is None:
+            raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid", self.source_reason)
+        self.solution = (best.C, best.B)
+        self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
+        self.predictions = {c.source: c.predicted for c in self.candidates}
+        if best.predicted > self.options.max_predicted:
+            raise Failure("heading_uncertain", uncertain(best, self.alignment, self.options.max_predicted),
+                          NotEnoughDataError)
+        if self.options.dry_run:
+            return self._dry_run_done(now, raw_data)
+        return self._apply(now)
+
+    def _verification(self, data, C=None, B=None):
+        return verification(data, C, B, self.options, rotation_cov=self.rotation_cov,
+                            gyro_consistent=(self.alignment or {}).get("gyro_consistent"), planar=self.offsets_only)
+
+    def _dry_run_done(self, now, raw_data):
+        """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
+        self.verification = v = self._verification(raw_data, *self.solution)
+        v["predicted"] = True
+        if not v["passed"]:
+            why = ""
+            if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
+                why = ("; the output carried the on-board solution as it kept changing (HSIOutput use on-board), "
+                       "so the raw field could not be recovered well enough: calibrate without --dry-run")
+            raise Failure("verification_failed", "dry run: the solution fails verification on the data collected: "
+                          "norm half-range {:.2f} % (limit {} %), dip spread {} (limit {} deg), {:.0f} % of the "
+                          "sphere{}".format(v["norm_half_range_pct"], self.options.max_norm_variation,
+                                            "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"],
+                                            self.options.max_dip_spread, v["grid_filled_pct"], why))
+        return self._done(now)
+
+    def _offsets_only(self, now, raw_data):
+        from ..solver.fit import planar_offsets
+        reg23 = self.saved[MagCompensation]
+        C, B = planar_offsets(raw_data, np.array(reg23.C), np.array(reg23.B))
+        self.solution, self.source = (C, B), "host-offsets"
+        self.source_reason = "planar motion: offsets only in the plane of motion, as asked (--allow-offsets-only)"
+        self.notes.append("planar motion: only the hard iron in the plane of motion was calibrated; the soft iron "
+                          "and the vertical offset are as they were")
+        self.offsets_only = True
+        return self._apply(now)
+
+    # ---- apply, verify, persist -------------------------------------------------------------
+
+    def _apply(self, now):
+        self._enter("apply", now)
+        value = register23(*self.solution)
+        output = self._control(HsiMode.OFF)
+        self.written = True
+        self.applied_values = (value, output)
+        return self._run([Write(value, True), Write(output, True)], self._applied, now)
+
+    def _applied(self, now, replies):
+        self.applied = True
+        self._enter("verify", now)
+        self.samples = []
+        self._verify_start = now
+        return self._wait(Listen(1.0), self._verifying)
+
+    def _verifying(self, now, samples=None, **_):
+        """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
+        self._take(samples)
+        elapsed = now - self._verify_start
+        if elapsed < VERIFY_SECONDS - 0.05:   # (a last listen of a few ms would not move a virtual clock)
+            if len(self.samples) >= 3:
+                self._grow_verify_coverage(np.array([s[1] for s in self.samples], float))
+            self.progress = max(self.progress, int(PROGRESS["verify"] + VERIFY_PROGRESS_SPAN *
+                                                   min(1.0, elapsed / VERIFY_SECONDS)))
+            self.events.append(("verify", "coverage"))
+            return self._wait(Listen(max(0.1, min(1.0, VERIFY_SECONDS - elapsed))), self._verifying)
+        return self._verified(now)
+
+    def _grow_verify_coverage(self, X):
+        from ..solver.coverage import coverage
+        cov = coverage(X, np.zeros(3))
+        cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
+        self.coverage = cov
+
+    def _verified(self, now, samples=None, **_):
+        self._take(samples)
+        if len(self.samples) < MIN_VERIFY_SAMPLES:
+            raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
+        self.verification = v = self._verification(self._arrays())
+        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not self.offsets_only:
+            raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
+                                                    "sphere): keep turning it".format(v["grid_filled_pct"]),
+                          NotEnoughDataError)
+        if v["dip_spread_deg"] is None and v["vertical"] is not None:
+            self.notes.append("verification could not judge the dip angle: the vertical could not be tracked "
+                              "({} trusted samples; the gyro {})".format(
+                                  v["vertical"]["trusted_samples"], "disagrees with the accelerometer"
+                                  if v["vertical"]["gyro_consistent"] is False else "could not be checked"))
+        if not v["passed"]:
+            raise Failure("verification_failed", "verification failed: " + "; ".join(failed_words(v, self.options)))
+        if not self.options.persist:
+            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
+        self._enter("persist", now)
+        if self.options.confirm:
+            return self._wait(Prompt("persist", "Hold the device still, then press Enter to save the calibration "
+                                                "to flash (WNV), or type n to keep it only until the next reset."),
+                              self._confirmed)
+        self._still_since = now
+        return self._wait(Listen(1.0), self._still)
+
+    def _confirmed(self, now, answer=None, **_):
+        if answer in ("no", "n"):
+            self.notes.append("not written to flash, as asked: the calibration lasts until the next reset")
+            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
+        return self._persist(now)
+
+    def _stream_restores(self):
+        """Writes that put back the output settings the run changed to listen, before WNV or the end."""
+        return stream_restores(self.saved, self.stream_changed)
+
+    def _persist(self, now):
+        """WNV, once registers 23 and 44 still hold what was applied and verified (a reset in between
+        would have reverted them, and WNV would then write the old values as if they were new)."""
+        return self._run(self._stream_restores() + [Read(MagCompensation), Read(MagCalControl)],
+                         self._still_applied, now)
+
+    def _still_applied(self, now, replies):
+        reg23, reg44 = replies[-2:]
+        if not same(reg23, self.applied_values[0]) or reg44 != self.applied_values[1]:
+            raise Failure("device_reset", "the device reverted its registers after verification (did it reset?): "
+                                          "nothing was written to flash", ProtocolError)
+        return self._run([Persist()], self._persisted, now)
+
+    def _still(self, now, samples=None, **_):
+        rates = [np.linalg.norm(m.values["gyro"]) for m in samples or [] if "gyro" in m.values]
+        if rates and max(rates) > STILL_RATE and now - self._still_since < STILL_WAIT_SECONDS:
+            self.events.append(("persist", "hold still"))
+            return self._wait(Listen(1.0), self._still)
+        if rates and max(rates) > STILL_RATE:
+            self.notes.append("the device was still moving when the settings were written to flash")
+        return self._persist(now)
+
+    def _persisted(self, now, replies):
+        self.persisted = True
+        return self._done(now)

@@ -1,0 +1,45 @@
+"""The calibration's acceptance limits and timings, each with its physical meaning.
+
+One home for every number the procedure judges by, so that a reader sees the rules without reading
+the machine, and the machine, validation and the front ends (``ui``, the benchmarks) share them.
+"""
+
+from ..solver.fit import DEFAULT_DIP_DEG  # noqa: F401  (the one default dip, re-exported)
+from ..solver.metrics import MAX_NORM_VARIATION_PCT
+
+# ---- plausibility of the field and of a solution ------------------------------------------------
+MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
+MAX_FIELD_G = 3.0             # raw field above this: a magnet next to it, or saturation
+MIN_RADIUS_G = 0.1            # compensated field radius: Earth's is 0.22-0.67 G, less inside a vehicle
+MAX_RADIUS_G = 1.0
+MAX_CONDITION = 4.0           # soft iron stretching one axis 4x more than another is not soft iron
+MAX_HARD_IRON_G = 3.0
+MAX_SOFT_IRON_DEVIATION = 0.6  # |C - I| entries (det-1 gauge) beyond this are not a plausible soft iron
+
+# ---- collection: when the data say enough -------------------------------------------------------
+CHECK_SECONDS = 2.0           # stream check before anything is written
+MIN_COLLECT_SECONDS = 8.0     # never judge coverage on less
+MIN_BINS_HOST = 6             # of AN012's 8 bins, before the host's prediction may end collection
+MIN_HOST_SECONDS = 16.0       # nor before this: over shorter runs the tilt errors that the gravity
+                              # alignment averages are too few for its prediction to be trusted
+TARGET_PREDICTED_DEG = 0.5    # collection may stop once the host fit predicts this (2 sigma, worst case)
+MAX_PREDICTED_DEG = 1.5       # no solution predicted to leave more heading error than this is written
+REG47_TOLERANCE = 2e-4        # register 47 "stopped changing": entries (and B in G) move less than this...
+REG47_STABLE_SECONDS = 4.0    # ...over this long
+FIT_EVERY_SECONDS = 3.0       # host fit cadence while collecting
+QUICK_FIT_SAMPLES = 800       # at most this many samples in a fit while collecting
+MIN_FIT_SAMPLES = 30          # no quick fit is tried on fewer samples
+DEFAULT_TIMEOUT_S = 120.0     # maximum collection seconds unless told
+
+# ---- solve and verify ---------------------------------------------------------------------------
+MIN_SOLVE_SAMPLES = 30        # no solution, on-board or host, is taken from fewer samples
+VERIFY_SECONDS = 12.0         # fresh data for verification
+MIN_VERIFY_SAMPLES = 20       # fewer fresh samples than this: there is no output to verify with
+MIN_VERIFY_GRID_PCT = 15.0    # verification needs the device to move through this much of the sphere
+DEFAULT_MAX_NORM_VARIATION_PCT = MAX_NORM_VARIATION_PCT  # AN012: the norm varies by less than 1 % (half-range)
+DEFAULT_MAX_DIP_SPREAD_DEG = 0.5      # the dip angle may spread this much net of the vertical's error
+
+# ---- persist and resets -------------------------------------------------------------------------
+STILL_RATE = 0.2              # rad/s: held still enough for WNV
+STILL_WAIT_SECONDS = 5.0      # how long the operator is given to hold it still
+MAX_RESETS = 3                # spontaneous resets ridden out in one run before it fails

@@ -1,0 +1,192 @@
+"""The calibration machine's first phases: identify, backup, check, prepare, reset, collect, stop.
+
+A mixin of ``machine.Calibration`` (whose ``__init__`` holds all the state): each method is one
+phase's entry or the handler of what a phase asked for, and hands on through ``_enter``, ``_run``
+and ``_wait``. What these phases judge by is pure and lives elsewhere: the output listened to in
+``streams``, the completion rule and the coverage in ``collection``, the limits in ``limits``.
+"""
+
+import numpy as np
+
+from ..errors import NoDeviceError
+from ..registers import (AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput, MagCalControl, MagCompensation,
+                         firmware_generation)
+from .backup import BACKED_UP, backup_data
+from .collection import completeness, enough, quick_fit, still_advice
+from .contract import PROGRESS, Failure, Listen, Prompt, Read, SaveBackup, Write
+from .frames import raw_samples, raw_samples_onboard
+from .limits import (CHECK_SECONDS, FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES)
+from .streams import stream_writes
+
+try:
+    from ..registers import DeviceInfo
+except ImportError:   # until the device branch (DeviceInfo in registers, pure) is merged: never the client
+    from collections import namedtuple
+    DeviceInfo = namedtuple("DeviceInfo", "model hardware_revision serial_number firmware generation")
+
+#: Share of the progress bar collection may fill (from PROGRESS["collect"]), as it completes.
+COLLECT_PROGRESS_SPAN = 45
+
+
+class Collecting:
+    """Identify to stop (see the module docstring)."""
+
+    def _identified(self, now, replies):
+        model, firmware, serial = replies
+        self.generation = firmware_generation(firmware.version)
+        self.info = DeviceInfo(model.model, None, serial.serial_number, firmware.version, self.generation)
+        self._enter("backup", now)
+        return self._run([Read(cls) for cls in BACKED_UP], self._backed_up, now)
+
+    def _backed_up(self, now, replies):
+        self.saved = {cls: value for cls, value in zip(BACKED_UP, replies) if value is not None}
+        if self.options.dry_run:
+            return self._check(now)
+        return self._wait(SaveBackup(backup_data(self.info, self.saved, self.port)), self._backup_saved)
+
+    def _backup_saved(self, now, reply, **_):
+        self.backup_path = reply
+        return self._check(now)
+
+    def _stream_writes(self):
+        """The writes that give the output listened to a magnetometer and an accelerometer, if needed."""
+        self.stream, actions = stream_writes(self.saved, self.binary_paused)
+        if self.stream == "ascii":
+            self.stream_changed = tuple(type(a.value) for a in actions)
+        return actions
+
+    def _check(self, now):
+        self._enter("check", now)
+        ador = self.saved[AsyncDataOutputType].ador
+        actions = self._stream_writes()
+        if actions and self.options.dry_run:
+            raise Failure("no_stream", "the asynchronous output carries no magnetometer and accelerometer "
+                                       "(register 6 = {}); a dry run changes nothing".format(ador))
+        if actions:
+            self.written = True
+            return self._run(actions, lambda now, _r: self._wait(Listen(CHECK_SECONDS), self._checked), now)
+        return self._wait(Listen(CHECK_SECONDS), self._checked)
+
+    def _checked(self, now, samples=None, **_):
+        mags = [m.values["mag"] for m in samples or [] if "mag" in m.values]
+        if len(mags) < 3:
+            raise Failure("no_stream", "no asynchronous magnetometer output arrived in {:.0f} s".format(CHECK_SECONDS),
+                          NoDeviceError)
+        norms = np.linalg.norm(np.array(mags), axis=1)
+        field = float(np.median(norms))  # as output: any compensation keeps it near Earth's
+        if not MIN_FIELD_G <= field <= MAX_FIELD_G:
+            raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is 0.22-0.67 G (is the sensor "
+                                               "next to a magnet or steel, or not a magnetometer in Gauss?)".format(field))
+        if self.options.dry_run:
+            return self._start_collect(now)
+        if self.options.interactive:
+            return self._wait(Prompt("start", "Make sure the device is in a magnetically clean environment "
+                                              "(several feet from re-bar, desks, chairs, structural steel) and "
+                                              "ready to be rotated, then press Enter."), self._prepare)
+        return self._prepare(now)
+
+    def _prepare(self, now, answer=None, **_):
+        self._enter("prepare", now)
+        control = self.saved[MagCalControl]
+        wanted = control.replace(self.generation, output=HsiOutput.REGISTER_23)
+        self.written = True
+        return self._run([Write(wanted, True)], self._prepared, now)
+
+    def _control(self, mode):
+        """Register 44 with HSIMode ``mode`` and HSIOutput register 23 only, at the run's converge rate."""
+        return MagCalControl.build(mode, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
+
+    def _prepared(self, now, replies):
+        self._enter("reset", now)
+        self.reset_done = True
+        return self._run([Write(self._control(HsiMode.RESET), True), Write(self._control(HsiMode.RUN), True)],
+                         self._reset, now)
+
+    def _reset(self, now, replies):
+        if replies[-1].mode(self.generation) is not HsiMode.RUN:
+            raise Failure("estimator_not_running", "register 44 did not read back HSIMode RUN after the reset")
+        return self._start_collect(now)
+
+    def _start_collect(self, now):
+        self._enter("collect", now)
+        self._collect_start = now
+        self.events.append(("collect", "rotate"))
+        return self._wait(Listen(1.0), self._collected)
+
+    def _collected(self, now, samples=None, answer=None, **_):
+        self._take(samples)
+        elapsed = now - self._collect_start
+        if now - self._last_fit >= FIT_EVERY_SECONDS and len(self.samples) >= MIN_FIT_SAMPLES:
+            self._last_fit = now
+            self._quick_fit()
+        wait_for_onboard = self.options.source == "onboard" and not self.options.dry_run
+        if answer == "enter" or elapsed >= self.options.timeout or \
+                enough(self.coverage, self.predicted, elapsed, wait_for_onboard, self.reg47_history, now):
+            if answer == "enter":
+                self.notes.append("collection ended early by the operator after {:.0f} s".format(elapsed))
+            elif elapsed >= self.options.timeout:
+                self.notes.append("collection ended at the time limit ({:.0f} s)".format(self.options.timeout))
+            return self._stop(now)
+        done = completeness(self.coverage, self.predicted, elapsed)
+        self.progress = max(self.progress, int(PROGRESS["collect"] + COLLECT_PROGRESS_SPAN * min(1.0, done)))
+        return self._run([Read(CalculatedMagCal)], self._reg47_read, now)
+
+    def _reg47_read(self, now, replies):
+        self.reg47_history.append((now, replies[0].flat()))
+        return self._wait(Listen(1.0), self._collected)
+
+    def _take(self, messages):
+        for m in messages or []:
+            v = m.values
+            if "mag" not in v:
+                continue
+            self.samples.append((m.time if m.time is not None else 0.0, v["mag"], v.get("accel"), v.get("gyro")))
+
+    def _arrays(self):
+        """The samples taken so far as ``Samples`` (times made regular at the output's rate)."""
+        from ..solver.data import Samples, regular_times
+        t = regular_times([s[0] for s in self.samples], self.stream_rate())
+        mag = np.array([s[1] for s in self.samples], float)
+        accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None
+        gyro = np.array([s[3] for s in self.samples], float) if all(s[3] is not None for s in self.samples) else None
+        if t.size and np.any(np.diff(t) <= 0):
+            t = None
+        return Samples(mag, t, accel, gyro, units="G")
+
+    def _raw_samples(self, data, quiet=False):
+        """Samples of the field after register 23 taken back to the raw field. A dry run changes
+        nothing, so with HSIOutput use on-board its output carried register 47 as it evolved: each
+        sample is undone with the reading of register 47 that was current when it was taken."""
+        reg23 = self.saved[MagCompensation]
+        if not (self.options.dry_run and self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD):
+            return raw_samples(data, reg23)
+        if not quiet:
+            self.notes.append("dry run: the output carried the on-board solution; each sample was taken back to "
+                              "the raw field with the register 47 read around it")
+        readings = [(-np.inf, self.saved[CalculatedMagCal].flat())] + self.reg47_history
+        return raw_samples_onboard(data, [s[0] for s in self.samples], reg23, readings)
+
+    def _quick_fit(self, final=False):
+        """The host fit on what was collected (all of it when ``final``), and the coverage it shows."""
+        data = self._arrays()
+        if self.options.dry_run:  # nothing was reset: fit the raw field behind whatever the output carried
+            data = self._raw_samples(data, quiet=True)
+        result = quick_fit(data, final)
+        self.host, self.predicted = result.host, result.predicted
+        if result.refusal is not None:
+            self.host_refusal = result.refusal
+        cov = self.seen.grow(result.mags, self.seen.centre_for(self.host, result.mags))
+        suggestion, self.still_advised = still_advice(self.host, self.predicted, self.options.interactive,
+                                                      self.still_advised)
+        if suggestion is not None:
+            cov["suggestion"] = suggestion
+        self.coverage = cov
+        self.events.append(("collect", "coverage"))
+
+    def _stop(self, now):
+        self._quick_fit(final=True)
+        if self.options.dry_run:
+            return self._solve(now, None)
+        self._enter("stop", now)
+        return self._run([Write(self._control(HsiMode.OFF), True), Read(CalculatedMagCal)],
+                         lambda now, r: self._solve(now, r[1]), now)

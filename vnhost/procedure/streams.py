@@ -1,0 +1,76 @@
+"""Which output the calibration listens to, and the writes that give it one and put it back.
+
+The asynchronous ASCII output (registers 6 and 7) carries the magnetometer in some of its types
+(``protocol.ASYNC_LAYOUT`` says which: ``MAG_ACCEL_TYPES`` and ``COMPENSATED_MAG_TYPES``, which the
+machine, ``record`` and ``check`` all take from here); a binary output (registers 75-77) that
+another program set up may carry it instead, and is then listened to as it is. Also the writes a
+run makes to its output and undoes before the end. Pure: values in, values out.
+"""
+
+from ..registers import BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType
+from .contract import Write
+
+try:   # the device branch derives these in protocol, from ASYNC_LAYOUT
+    from ..protocol import COMPENSATED_MAG_TYPES, MAG_ACCEL_TYPES
+except ImportError:   # until it is merged: the same sets, derived here (the lead drops this branch)
+    from ..protocol import ASYNC_LAYOUT, ASYNC_TYPES
+    _carried = {ador: {name for name, _ in ASYNC_LAYOUT[h]} for ador, h in ASYNC_TYPES.items() if h}
+    MAG_ACCEL_TYPES = frozenset(a for a, groups in _carried.items() if {"mag", "accel"} <= groups)
+    COMPENSATED_MAG_TYPES = frozenset(a for a, groups in _carried.items()
+                                      if "mag" in groups and ASYNC_TYPES[a] != "IMU")   # VNIMU's is uncompensated
+
+#: The type and rate (Hz) the run sets when the output carries no magnetometer and accelerometer.
+STREAM_TYPE = 14   # VNYMR
+STREAM_RATE = 40
+#: The rate assumed for an output whose rate is not known.
+FALLBACK_RATE = 40
+
+
+def binary_source(saved):
+    """The binary output (registers 75-77) that streams the magnetometer and the accelerometer,
+    when the ASCII output does not (a device another program set up), else None."""
+    from ..binary import carries
+    if saved[AsyncDataOutputType].ador in MAG_ACCEL_TYPES and saved[AsyncDataOutputFrequency].rate:
+        return None
+    for cls in BINARY_OUTPUTS:
+        if cls in saved and carries(saved[cls], "mag", "accel"):
+            return saved[cls]
+    return None
+
+
+def stream_writes(saved, binary_paused=False):
+    """("ascii" or "binary", the writes): the writes that give the asynchronous output a magnetometer
+    and an accelerometer, if needed: none where a binary output streams them (it is read as it is);
+    ASCII VNYMR otherwise, with the binary outputs paused first once the link has refused to carry
+    both (``binary_paused``: error 12)."""
+    if binary_source(saved) is not None:
+        return "binary", []
+    ador, rate = saved[AsyncDataOutputType], saved[AsyncDataOutputFrequency]
+    actions = []
+    if binary_paused:
+        actions += [Write(saved[cls].off(), True) for cls in BINARY_OUTPUTS if cls in saved and saved[cls].rate()]
+    if ador.ador not in MAG_ACCEL_TYPES:
+        actions.append(Write(AsyncDataOutputType(STREAM_TYPE, ador.port), True))
+    if rate.rate == 0:
+        actions.append(Write(AsyncDataOutputFrequency(STREAM_RATE, rate.port), True))
+    return "ascii", actions
+
+
+def stream_restores(saved, changed):
+    """Writes that put back the ASCII and binary output settings in ``changed`` (register classes)
+    as ``saved`` holds them (the ASCII ones first, so that the link never carries both)."""
+    order = (AsyncDataOutputType, AsyncDataOutputFrequency) + BINARY_OUTPUTS
+    return [Write(saved[cls], True) for cls in order if cls in changed and cls in saved]
+
+
+def stream_rate(saved, stream):
+    """Samples per second of the output listened to."""
+    if stream == "binary":
+        return binary_source(saved).rate()
+    rate = saved.get(AsyncDataOutputFrequency)
+    return rate.rate if rate is not None and rate.rate else FALLBACK_RATE
+
+
+def binary_pausable(saved):
+    """Whether a binary output streams beside the ASCII one (what error 12 asks to pause)."""
+    return any(saved.get(cls) is not None and saved[cls].rate() for cls in BINARY_OUTPUTS)
