@@ -272,3 +272,51 @@ def test_a_device_that_goes_silent_mid_run_is_rolled_back_when_it_answers_again(
     if report["status"] != "passed":
         assert engine.regs[23] == before_flash[23]
     assert not (report["persisted"] and report["status"] != "passed")
+
+
+STEP_WITHOUT_THE_PORT = r"""
+import sys
+from vnhost.procedure.machine import Calibration, Done, Listen, Options, Prompt, Read, SaveBackup, Write
+from vnhost.protocol import AsyncMessage
+from vnhost.registers import (AsyncDataOutputFrequency, AsyncDataOutputType, FirmwareVersion, MagCalControl,
+                             ModelNumber, SerialNumber)
+
+known = {ModelNumber: ModelNumber("VN-100"), FirmwareVersion: FirmwareVersion("2.0.0.0"),
+         SerialNumber: SerialNumber(1234), MagCalControl: MagCalControl(1, 3, 5),
+         AsyncDataOutputType: AsyncDataOutputType(14), AsyncDataOutputFrequency: AsyncDataOutputFrequency(40)}
+machine = Calibration(Options(timeout=10.0))
+now, action = 0.0, machine.start(0.0)
+for _ in range(500):
+    if isinstance(action, Done):
+        break
+    if isinstance(action, Read):
+        kwargs = {"reply": known.get(action.cls) or action.cls()}
+    elif isinstance(action, Write):
+        kwargs = {"reply": action.value}
+    elif isinstance(action, SaveBackup):
+        kwargs = {"reply": "backup.json"}
+    elif isinstance(action, Listen):
+        now += action.seconds
+        kwargs = {"samples": [AsyncMessage("YMR", {"mag": (0.3, 0.0, 0.4), "accel": (0.0, 0.0, -9.8),
+                                                   "gyro": (0.0, 0.0, 0.0)}, now - 0.1 * k) for k in range(10)]}
+    elif isinstance(action, Prompt):
+        kwargs = {"answer": None}
+    else:
+        kwargs = {"reply": True}
+    action = machine.step(now, **kwargs)
+assert isinstance(action, Done), action
+phases = {phase for phase, _ in machine.events}
+assert {"check", "collect", "solve", "rollback"} <= phases, phases
+print(action.report["reason"], "serial" in sys.modules)
+"""
+
+
+def test_stepping_the_machine_does_not_load_pyserial():
+    """The machine does no I/O: imported and stepped through collect and solve on its own, it never
+    imports pyserial (nor the client that does)."""
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, "-c", STEP_WITHOUT_THE_PORT], capture_output=True, text=True,
+                            timeout=120, cwd=str(__import__("pathlib").Path(__file__).resolve().parent.parent))
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["not_enough_motion", "False"], result.stdout

@@ -12,36 +12,38 @@ The verdict, in this order:
 - ``not_enough_motion``: the field direction, in the device's frame, moved through less than
   ``MIN_SWEEP_DEG`` (a parked vehicle). A still device has a flat norm whatever its calibration, so
   this is never reported as healthy;
-- ``degraded``: the norm's half-range or the dip's spread is past its limit;
+- ``degraded``: the norm's half-range or the dip's spread is past its limit (the one pass rule of
+  ``procedure.validation.verdict``, which calibrate's verification uses too);
 - ``healthy`` otherwise.
 
 With enough coverage the residual hard iron (the centre of a sphere through the compensated output)
-is reported too: it is what drift looks like, and ``vnhost history`` follows it.
+is reported too, and as a percentage of the field (``residual_hard_iron_pct``; both null where not
+computed): it is what drift looks like, and ``vnhost history`` follows it.
 """
-
-import math
 
 import numpy as np
 
 from .errors import NoResponseError
+from .procedure.limits import DEFAULT_MAX_DIP_SPREAD_DEG, DEFAULT_MAX_NORM_VARIATION_PCT
+from .procedure.streams import COMPENSATED_MAG_TYPES
+from .procedure.validation import verdict
 from .solver.coverage import MIN_SWEEP_DEG, sweep_deg
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagAccelRates,
                         MagCalControl, MagCompensation)
 
 MIN_SAMPLES = 50             # samples needed, besides MIN_SWEEP_DEG of turning, to judge
 MIN_RESIDUAL_GRID_PCT = 15.0  # coverage of the 100-cell grid for a sphere fit of the residual hard iron
-COMPENSATED_ASYNC_TYPES = {8, 10, 13, 14}  # QMR, MAG, MAR, YMR: "mag" as compensated (VNIMU's is not)
 POLL_INTERVAL = 0.02         # seconds between reads of register 20 when polling
 
 
-def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5):
+def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_spread=DEFAULT_MAX_DIP_SPREAD_DEG):
     """The check's verdict and figures for ``samples`` of the compensated output (a dict)."""
     from .solver.coverage import coverage
     from .solver.ellipsoid import sphere_seed
     from .solver.metrics import verify
     X = np.asarray(samples.mag, float)
     out = {"samples": int(len(X)), "sweep_deg": sweep_deg(X), "verification": None, "coverage": None,
-           "residual_hard_iron": None,
+           "residual_hard_iron": None, "residual_hard_iron_pct": None,
            "limits": {"max_norm_variation_pct": max_norm_variation, "max_dip_spread_deg": max_dip_spread,
                       "min_sweep_deg": MIN_SWEEP_DEG}}
     if len(X) < MIN_SAMPLES or out["sweep_deg"] < MIN_SWEEP_DEG:
@@ -56,12 +58,16 @@ def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5):
     cov = coverage(X, np.zeros(3))
     out["coverage"] = {"bins_filled": cov["bins_filled"], "grid_filled_pct": cov["grid_filled_pct"]}
     if cov["grid_filled_pct"] >= MIN_RESIDUAL_GRID_PCT:
-        out["residual_hard_iron"] = [float(v) for v in sphere_seed(X)[0]]
+        centre = sphere_seed(X)[0]
+        out["residual_hard_iron"] = [float(v) for v in centre]
+        out["residual_hard_iron_pct"] = 100.0 * float(np.linalg.norm(centre)) / max(
+            1e-12, float(np.median(np.linalg.norm(X, axis=1))))
     problems = []
-    if m["norm_half_range_pct"] >= max_norm_variation:
+    judged = verdict(m, max_norm_variation, max_dip_spread)
+    if not judged.norm_ok:
         problems.append("the norm varies by {:.2f} % (half-range), limit {} %".format(
             m["norm_half_range_pct"], max_norm_variation))
-    if m["dip_spread_deg"] is not None and m["dip_spread_deg"] >= max_dip_spread:
+    if not judged.dip_ok:
         problems.append("the dip angle spreads by {:.2f} deg, limit {} deg".format(m["dip_spread_deg"], max_dip_spread))
     if problems:
         out.update(status="degraded", message="the calibration has degraded: " + "; ".join(problems) +
@@ -78,7 +84,7 @@ def listen(device, seconds, progress=None):
     from .solver.data import Samples
     ador = device.read_register(AsyncDataOutputType).ador
     rate = device.read_register(AsyncDataOutputFrequency).rate
-    if ador in COMPENSATED_ASYNC_TYPES and rate:
+    if ador in COMPENSATED_MAG_TYPES and rate:
         t, mag, accel, gyro = collect(device, seconds, progress)
         return Samples(mag, t, accel, gyro, units="G"), "asynchronous output (register 6 = {}, {} Hz)".format(ador, rate)
     if not (ador and rate):   # ASCII off: a binary output (registers 75-77) may carry the compensated field
@@ -116,7 +122,8 @@ def _poll(device, seconds, progress):
                    units="G")
 
 
-def check(device, seconds=60.0, max_norm_variation=1.0, max_dip_spread=0.5, progress=None, with_samples=False):
+def check(device, seconds=60.0, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT,
+          max_dip_spread=DEFAULT_MAX_DIP_SPREAD_DEG, progress=None, with_samples=False):
     """Run the health check on an open device; returns the report (a dict), and with
     ``with_samples`` the samples too. Changes nothing."""
     info = device.info or device.identify()
@@ -126,7 +133,4 @@ def check(device, seconds=60.0, max_norm_variation=1.0, max_dip_spread=0.5, prog
     out = judge(samples, max_norm_variation, max_dip_spread)
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
                seconds=float(seconds), source=source, registers=registers)
-    if out["verification"] and out["residual_hard_iron"] is not None:
-        out["residual_hard_iron_pct"] = 100.0 * math.sqrt(sum(v * v for v in out["residual_hard_iron"])) / max(
-            1e-12, float(np.median(np.linalg.norm(samples.mag, axis=1))))
     return (out, samples) if with_samples else out

@@ -15,16 +15,12 @@ import logging
 
 import numpy as np
 
+from .procedure.streams import MAG_ACCEL_TYPES, STREAM_RATE, STREAM_TYPE
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput,
                         MagCalControl, MagCompensation)
 
 log = logging.getLogger(__name__)
 
-#: Async types whose lines carry the magnetometer and the accelerometer (VNIMU's field is after
-#: register 23 and before register 47, which is what a recording with register 23 at identity wants).
-WITH_MAG_AND_ACCEL = {8: "QMR", 13: "MAR", 14: "YMR", 19: "IMU"}
-RECORD_TYPE = 14
-RECORD_RATE = 40
 
 
 class RawOutput:
@@ -56,10 +52,10 @@ class RawOutput:
                 d.write_register(wanted)
             if reg23 != MagCompensation():
                 d.write_register(MagCompensation())
-            if ador.ador not in WITH_MAG_AND_ACCEL:
-                d.write_register(AsyncDataOutputType(RECORD_TYPE, ador.port))
+            if ador.ador not in MAG_ACCEL_TYPES:   # the output listened to: as a calibration sets it
+                d.write_register(AsyncDataOutputType(STREAM_TYPE, ador.port))
             if rate.rate == 0:
-                d.write_register(AsyncDataOutputFrequency(RECORD_RATE, rate.port))
+                d.write_register(AsyncDataOutputFrequency(STREAM_RATE, rate.port))
         except BaseException:
             self.restore()
             raise

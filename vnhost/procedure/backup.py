@@ -5,8 +5,9 @@ overwrites an earlier one. It holds registers 23, 44, 47, 6, 7 and 30 as wire nu
 device's identity. ``restore_plan`` says what to write to get the backed-up output back: register
 47 is read-only and a reset clears it, so where the device's output used its on-board solution
 (HSIOutput = use on-board) and register 47 no longer holds what it did, the backed-up register 47 is
-folded into register 23 (C23' = C47 C23, B23' = B23 + C23^-1 B47) and HSIOutput set to register 23
-only: the same output, said so in the plan.
+folded into register 23 (``frames.fold``) and HSIOutput set to register 23 only: the same output,
+said so in the plan. Times, in the file and its name, are UTC like the reports' (older backups,
+named in local time, read the same: nothing parses a name).
 """
 
 import json
@@ -30,15 +31,27 @@ FOLD_NOTE = ("register 47 cannot be written back: the backed-up on-board solutio
              "register 23 and HSIOutput set to register 23 only, which gives the same output")
 
 
+def default_backup_dir(state=None):
+    """STATE_DIR/backups, the state directory honouring VNHOST_STATE_DIR: where backups go unless told."""
+    from .journal import state_dir
+    return os.path.join(state_dir(state), "backups")
+
+
 def backup_data(info, registers, port=None):
     """The JSON of a backup: ``registers`` maps register class -> value."""
     return {
-        "vnhost_backup": FORMAT, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "port": port,
+        "vnhost_backup": FORMAT, "time": utc_time(), "port": port,
         "model": info.model, "firmware": info.firmware, "serial_number": info.serial_number,
         "generation": info.generation,
         "registers": encode_registers(registers),
         "restore": "vnhost restore THIS_FILE --port PORT",
     }
+
+
+def utc_time(stamp=False):
+    """Now, UTC: "2026-01-31T12:00:00+0000" (ISO 8601, the offset as before), or with ``stamp`` the
+    file-name form "20260131T120000Z"."""
+    return time.strftime("%Y%m%dT%H%M%SZ" if stamp else "%Y-%m-%dT%H:%M:%S+0000", time.gmtime())
 
 
 def atomic_write(path, data):
@@ -77,8 +90,7 @@ def write_backup(directory, data):
 
 def _write_backup(directory, data):
     os.makedirs(directory, exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%S")
-    base = "vnhost-backup-{}-{}".format(data.get("serial_number") or "unknown", stamp)
+    base = "vnhost-backup-{}-{}".format(data.get("serial_number") or "unknown", utc_time(stamp=True))
     for n in range(1000):
         path = os.path.join(directory, base + ("" if n == 0 else "-%d" % n) + ".json")
         try:
@@ -118,13 +130,6 @@ def read_backup(path):
     return registers, data
 
 
-def fold(reg23, reg47):
-    """Register 47 applied after register 23, as one register 23 value."""
-    from ..geometry import compose
-    C, B = compose(reg23.C, reg23.B, reg47.C, reg47.B)
-    return MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
-
-
 def same(a, b, tolerance=1e-5):
     """Two register values equal within what a device prints (float32 and 6 decimals)."""
     fa, fb = a.flat(), b.flat()
@@ -145,6 +150,7 @@ def restore_plan(saved, generation, current47=None):
     if reg44.output(generation) is HsiOutput.ONBOARD:
         reg47 = saved.get(CalculatedMagCal)
         if reg47 is not None and (current47 is None or not same(current47, reg47)):
+            from .frames import fold   # (numpy: only when a fold is needed)
             reg23 = fold(reg23, reg47)
             reg44 = reg44.replace(generation, output=HsiOutput.REGISTER_23)
             note = FOLD_NOTE

@@ -21,10 +21,9 @@ import json
 import logging
 import os
 import socket
-import time
 
 from ..errors import ConfigError
-from .backup import atomic_write, decode_registers, encode_registers, fsync_dir, restore_registers, same
+from .backup import atomic_write, decode_registers, encode_registers, fsync_dir, restore_registers, same, utc_time
 
 log = logging.getLogger(__name__)
 
@@ -119,7 +118,7 @@ class Journal:
             raise ConfigError("cannot write the journal in {}: {}".format(self.dir, exc.strerror or exc)) from None
         pid = os.getpid()
         data = {
-            "vnhost_journal": FORMAT, "command": command, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "vnhost_journal": FORMAT, "command": command, "time": utc_time(),
             "pid": pid, "start": _start_time(pid)[0], "boot_id": _boot_id(), "host": socket.gethostname(),
             "serial_number": info.serial_number, "port": port, "model": info.model, "firmware": info.firmware,
             "generation": generation, "backup": backup, "registers": encode_registers(saved),

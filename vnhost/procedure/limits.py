@@ -4,7 +4,6 @@ One home for every number the procedure judges by, so that a reader sees the rul
 the machine, and the machine, validation and the front ends (``ui``, the benchmarks) share them.
 """
 
-from ..solver.fit import DEFAULT_DIP_DEG  # noqa: F401  (the one default dip, re-exported)
 from ..solver.metrics import MAX_NORM_VARIATION_PCT
 
 # ---- plausibility of the field and of a solution ------------------------------------------------

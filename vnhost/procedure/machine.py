@@ -25,14 +25,18 @@ from ..registers import CalculatedMagCal, FirmwareVersion, MagCompensation, Mode
 from .backup import restore_plan
 from .closing import Closing
 from .collection import Coverage
-from .contract import (PHASES, PROGRESS, Done, Failure, Listen, Options, Persist, Prompt, Read,  # noqa: F401
-                       SaveBackup, Write)
-from .limits import (CHECK_SECONDS, MAX_RESETS, MIN_BINS_HOST, TARGET_PREDICTED_DEG,  # noqa: F401
-                     VERIFY_SECONDS)
+from .contract import (PHASES, PROGRESS, Done, Failure, Listen, Options, Persist, Prompt, Read, SaveBackup,
+                       Write)
+from .limits import MAX_RESETS, MIN_BINS_HOST, TARGET_PREDICTED_DEG, VERIFY_SECONDS
 from .phases import Collecting
 from .report import build as build_report
 from .streams import binary_pausable, stream_rate
-from .validation import implausible  # noqa: F401  (its old home: the CLI imports it from here)
+from .validation import implausible
+
+#: The machine and, for those who import them from here as before, the contract, the limits they
+#: show and ``implausible`` (the CLI's check of a solution file).
+__all__ = ["Calibration", "PHASES", "PROGRESS", "Done", "Failure", "Listen", "Options", "Persist", "Prompt", "Read",
+           "SaveBackup", "Write", "MIN_BINS_HOST", "TARGET_PREDICTED_DEG", "VERIFY_SECONDS", "implausible"]
 
 
 class Calibration(Collecting, Closing):

@@ -16,7 +16,7 @@ import os
 import signal
 
 from ..errors import ConfigError, NoResponseError, PortError, VnhostError
-from .backup import same, write_backup
+from .backup import default_backup_dir, same, write_backup  # noqa: F401 (the CLI takes it from here)
 from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
 
 log = logging.getLogger(__name__)
@@ -28,12 +28,6 @@ REPLUG_GRACE = 30.0
 #: Attempts at one operation across resets and re-plugs before its error is the machine's to judge.
 ATTEMPTS = 3
 _RESET = object()   # _do's answer when the device reset itself: the machine re-plans
-
-
-def default_backup_dir(state=None):
-    """STATE_DIR/backups, the state directory honouring VNHOST_STATE_DIR."""
-    from .journal import state_dir
-    return os.path.join(state_dir(state), "backups")
 
 
 class Quiet:

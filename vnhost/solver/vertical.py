@@ -15,7 +15,8 @@ Before any of that the gyro is checked against the accelerometer: over short win
 turn of the gravity direction is regressed on the gyro's prediction (``down x omega dt``). The scale
 found is 1 for a consistent gyro, -1 for a flipped sign, 1/57.3 for deg/s reported as rad/s, off by
 the ratio of two clocks for a wrong time base. An inconsistent gyro is not used: the vertical then
-comes from still moments only (accelerometer alone, averaged while the device is held still).
+comes from still moments only (accelerometer alone, averaged while the device is held still). The
+check and the still moments are ``solver.stillness``.
 
 ``vertical(samples)`` returns a ``Vertical``: the direction per sample, which samples to trust, the
 1-sigma tilt error per sample, its correlation time, the gyro check and the still moments.
@@ -27,19 +28,14 @@ from typing import Optional
 
 import numpy as np
 
+from .stillness import (ACCEL_NOISE_FLOOR, GYRO_SCALE_TOLERANCE, STILL_ACCEL, STILL_MIN_SECONDS, check_gyro,
+                        gyro_diagnosis, runs as _runs, still_mask, still_sigma as _still_sigma, unit as _unit)
+
 FILTER_SECONDS = 8.0            # how slowly the accelerometer corrects the gyro-carried vertical
 STILL_SECONDS = 0.5             # ... while the device is still: it snaps to the accelerometer
-STILL_ACCEL = 0.03              # fraction of g: |a| this close to g, ...
-STILL_RATE = 0.15               # ... turning slower than this (rad/s, gyro consistent) ...
-STILL_TURN_DEG = 3.0            # ... and the accelerometer's direction moving less than this in STILL_MIN_SECONDS
-STILL_MIN_SECONDS = 0.6         # a still moment lasts at least this long
-GYRO_SCALE_TOLERANCE = 0.1      # |scale - 1| above this: the gyro disagrees with the accelerometer
-GYRO_CHECK_TURN_DEG = 12.0      # window over which the turn of the vertical is compared
-MIN_CHECK_WINDOWS = 8           # fewer windows than this that turned: the check cannot judge
 INTEGRATION_ERROR = 0.01        # drift of the two-sample integration, per |omega|^3 dt^2 (rad/s)
 GAP_FACTOR = 5.0                # an interval this many times the usual one is a gap in the data
 MIN_STRETCH_SECONDS = 2.0       # a stretch between gaps shorter than this gives no vertical
-ACCEL_NOISE_FLOOR = 0.001       # radians of tilt: no vertical is known better than this
 GYRO_FIT_SECONDS = 8.0          # a stretch shorter than this gives no fit of the gyro's bias and scale
 LONG_RUN_SECONDS = 2.0          # blocks of the residual for its long-run variance (the prior's weight)
 MIN_BLOCKS = 8
@@ -91,71 +87,6 @@ class Vertical:
                 "still_moments": self.still_moments, "trusted_samples": int(np.sum(self.trusted)),
                 "tilt_sigma_deg": float(np.degrees(np.median(self.sigma[self.trusted])))
                 if np.any(self.trusted) else None}
-
-
-def _unit(v):
-    return v / np.linalg.norm(v, axis=-1)[..., None]
-
-
-def _runs(mask):
-    """(start, end) index pairs of the runs of True in ``mask`` (end exclusive)."""
-    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
-
-
-def still_mask(t, accel, gyro=None, gyro_ok=False):
-    """Quasi-static samples: |a| near g, the accelerometer's direction steady (and, with a gyro that
-    agrees with it, a low rate), for at least STILL_MIN_SECONDS in a row."""
-    a = np.linalg.norm(accel, axis=1)
-    g = float(np.median(a))
-    calm = np.abs(a - g) <= STILL_ACCEL * g
-    if gyro is not None and gyro_ok:
-        calm &= np.linalg.norm(gyro, axis=1) <= STILL_RATE
-    if t is None:
-        return calm
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.025
-    half = max(1, int(round(STILL_MIN_SECONDS / dt / 2)))
-    d = _unit(-accel)
-    far = np.ones(len(d), bool)          # the accelerometer turned across the window centred on a sample
-    if 2 * half < len(d):
-        angle = np.degrees(np.arccos(np.clip(np.sum(d[2 * half:] * d[:-2 * half], axis=1), -1, 1)))
-        far[half:len(d) - half] = angle > STILL_TURN_DEG
-    calm &= ~far
-    out = np.zeros(len(d), bool)
-    for start, end in _runs(calm):
-        if t[end - 1] - t[start] >= STILL_MIN_SECONDS:
-            out[start:end] = True
-    return out
-
-
-def check_gyro(t, accel, gyro):
-    """(scale, windows): the gain that best maps the gyro's predicted turn of the vertical onto the
-    accelerometer's, over windows in which the vertical turned about GYRO_CHECK_TURN_DEG; scale
-    None where fewer than MIN_CHECK_WINDOWS windows turned."""
-    d = _unit(-accel)
-    n = len(d)
-    dt = np.diff(t)
-    lag = 1
-    while lag < n // 4:
-        angle = np.degrees(np.arccos(np.clip(np.sum(d[lag:] * d[:-lag], axis=1), -1, 1)))
-        if np.median(angle) >= GYRO_CHECK_TURN_DEG:
-            break
-        lag *= 2
-    if lag >= n // 4:
-        return None, 0
-    # rotation vector over each window by the trapezoid rule, in the frame of its middle
-    rot = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (gyro[1:] + gyro[:-1]) * dt[:, None], axis=0)])
-    starts = np.arange(0, n - lag, max(1, lag // 2))
-    theta = rot[starts + lag] - rot[starts]
-    change = d[starts + lag] - d[starts]
-    middle = _unit(d[starts + lag] + d[starts])
-    predicted = np.cross(middle, theta)            # d(down)/dt = down x omega
-    turned = np.linalg.norm(change, axis=1) > math.radians(GYRO_CHECK_TURN_DEG) / 3
-    if np.sum(turned) < MIN_CHECK_WINDOWS:
-        return None, int(np.sum(turned))
-    p, c = predicted[turned], change[turned]
-    scale = float(np.sum(p * c) / max(np.sum(p * p), 1e-300))
-    return scale, int(np.sum(turned))
 
 
 def _steps(t, gyro):
@@ -360,7 +291,7 @@ def vertical(samples, gyro_consistent=None):
                 notes.append("the gyro disagrees with the accelerometer: its rates turn the vertical {:+.3f} "
                              "times as far as the accelerometer saw it turn ({}); the vertical comes from still "
                              "moments only, and no rotation learned from the gyro is used (the device's own "
-                             "attitude relies on that gyro: check its configuration)".format(scale, _diagnosis(scale)))
+                             "attitude relies on that gyro: check its configuration)".format(scale, gyro_diagnosis(scale)))
     still = still_mask(t if timed else None, accel, gyro, bool(consistent))
     moments = len(_runs(still)) if timed else int(np.sum(still))
     if gyro is None or not consistent:
@@ -430,24 +361,3 @@ def _fuse(t, accel, raw, gyro, still):
     return down, error, sigma
 
 
-def _still_sigma(raw, still, t):
-    """Tilt error of a still sample's accelerometer direction: its scatter within the still moment."""
-    if not np.any(still):
-        return np.zeros(0)
-    out = np.empty(int(np.sum(still)))
-    k = 0
-    for start, end in (_runs(still) if t is not None else [(i, i + 1) for i in np.flatnonzero(still)]):
-        seg = raw[start:end]
-        spread = float(np.sqrt(np.mean(np.sum((seg - _unit(seg.mean(axis=0))) ** 2, axis=1)) / 2)) \
-            if len(seg) > 1 else 0.0
-        out[k:k + len(seg)] = max(spread, ACCEL_NOISE_FLOOR)
-        k += len(seg)
-    return out
-
-
-def _diagnosis(scale):
-    if scale < 0:
-        return "a flipped sign" if abs(abs(scale) - 1) <= GYRO_SCALE_TOLERANCE else "a flipped sign and wrong scale"
-    if abs(scale * math.degrees(1.0) - 1.0) <= 0.15:
-        return "rates in deg/s where rad/s are expected"
-    return "a wrong scale or time base"
