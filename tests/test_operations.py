@@ -73,7 +73,9 @@ def test_sweep_and_judge_on_synthetic_data():
     rng = np.random.default_rng(0)
     still = np.tile([0.2, 0.0, 0.45], (500, 1)) + rng.normal(0, 0.001, (500, 3))
     assert sweep_deg(still) < 1.0
-    assert judge(Samples(still, units="G"))["status"] == "not_enough_motion"
+    idle = judge(Samples(still, units="G"))
+    assert idle["status"] == "not_enough_motion"
+    assert idle["residual_hard_iron"] is None and idle["residual_hard_iron_pct"] is None   # present, null
     U = rng.normal(size=(2000, 3))
     sphere = 0.5 * U / np.linalg.norm(U, axis=1)[:, None]
     assert sweep_deg(sphere) > 170
@@ -81,6 +83,7 @@ def test_sweep_and_judge_on_synthetic_data():
     assert healthy["status"] == "healthy" and max(map(abs, healthy["residual_hard_iron"])) < 0.001
     shifted = judge(Samples(sphere + [0.02, 0, 0], units="G"))
     assert shifted["status"] == "degraded" and shifted["residual_hard_iron"][0] == pytest.approx(0.02, abs=1e-3)
+    assert shifted["residual_hard_iron_pct"] == pytest.approx(4.0, abs=0.3)   # 0.02 G of a 0.5 G field
 
 
 @pytest.mark.parametrize("query,code,words", [

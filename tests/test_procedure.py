@@ -320,3 +320,14 @@ def test_stepping_the_machine_does_not_load_pyserial():
                             timeout=120, cwd=str(__import__("pathlib").Path(__file__).resolve().parent.parent))
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["not_enough_motion", "False"], result.stdout
+
+
+def test_options_are_validated_when_made():
+    """``Options(source="Host")`` is the host source, not a silent on-board run; what is not a source
+    or not a positive limit is refused at once, as is a dry run that asks for the on-board solution."""
+    from vnhost.errors import ConfigError
+    assert Options(source="Host").source == "host" and Options(source=" ONBOARD ").source == "onboard"
+    for bad in ({"source": "hots"}, {"source": None}, {"timeout": 0}, {"max_norm_variation": -1.0},
+                {"max_dip_spread": float("nan")}, {"dry_run": True, "source": "onboard"}):
+        with pytest.raises(ConfigError):
+            Options(**bad)
