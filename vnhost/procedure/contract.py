@@ -73,8 +73,9 @@ class Options:
 
 class Failure(Exception):
     """A failure with a stable reason code, an exit-code class and a sentence. ``port_closed``: the
-    port failed, so nothing can be written back (the rollback is left to ``vnhost restore``)."""
+    port failed, so nothing can be written back (the rollback is left to ``vnhost restore``);
+    ``cause``: the device's error it stands for, if any (what ``vnhost apply`` raises again)."""
 
-    def __init__(self, reason, message, kind=RejectedError, port_closed=False):
+    def __init__(self, reason, message, kind=RejectedError, port_closed=False, cause=None):
         super().__init__(message)
-        self.reason, self.message, self.kind, self.port_closed = reason, message, kind, port_closed
+        self.reason, self.message, self.kind, self.port_closed, self.cause = reason, message, kind, port_closed, cause

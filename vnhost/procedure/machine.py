@@ -13,16 +13,16 @@ the backup goes through rollback, which writes the backup back (or its folded eq
 transition goes through ``_enter``; the first failure's reason is kept; progress never reaches 100
 before the result is verified and applied.
 
-This module holds the state, the transitions, the sequencing of register operations and the
-failure path (rollback, a reset ridden out); the phases themselves are in ``procedure.phases``
-(identify to stop) and ``procedure.closing`` (solve to persist), mixed into ``Calibration``.
+This module holds the calibration's state and what is its own in the mechanics of a
+``transaction.Transaction`` (the backup, the sequencing, the rollback, shared with ``vnhost
+apply``): a reset ridden out, the link's error 12; the phases themselves are in
+``procedure.phases`` (identify to stop) and ``procedure.closing`` (solve to persist).
 """
 
 import math
 
-from ..errors import ConfigError, DeviceError, Interrupted, NoDeviceError, PortError, ProtocolError, VnhostError
-from ..registers import CalculatedMagCal, FirmwareVersion, MagCompensation, ModelNumber, SerialNumber
-from .backup import restore_plan
+from ..errors import DeviceError, ProtocolError
+from ..registers import FirmwareVersion, MagCompensation, ModelNumber, SerialNumber
 from .closing import Closing
 from .collection import Coverage
 from .contract import (PHASES, PROGRESS, Done, Failure, Listen, Options, Persist, Prompt, Read, SaveBackup,
@@ -31,6 +31,7 @@ from .limits import MAX_RESETS, MIN_BINS_HOST, TARGET_PREDICTED_DEG, VERIFY_SECO
 from .phases import Collecting
 from .report import build as build_report
 from .streams import binary_pausable, stream_rate
+from .transaction import Transaction
 from .validation import implausible
 
 #: The machine and, for those who import them from here as before, the contract, the limits they
@@ -39,27 +40,18 @@ __all__ = ["Calibration", "PHASES", "PROGRESS", "Done", "Failure", "Listen", "Op
            "SaveBackup", "Write", "MIN_BINS_HOST", "TARGET_PREDICTED_DEG", "VERIFY_SECONDS", "implausible"]
 
 
-class Calibration(Collecting, Closing):
+class Calibration(Collecting, Closing, Transaction):
     """One run of the procedure. Call ``start(now)``, then ``step(now, ...)`` with each result."""
 
+    PROGRESS = PROGRESS
+    command = "calibrate"
+    intent = ("asynchronous output with the magnetometer if it has none", "HSIOutput register 23 only",
+              "HSIMode reset then run (register 47 cleared)", "the solution to register 23, HSIMode off",
+              "WNV after verification")
+
     def __init__(self, options=None, port=None):
+        super().__init__(port)
         self.options = options or Options()
-        self.port = port
-        self.phase = None
-        self.progress = 0
-        self.phase_seconds = {}
-        self._phase_started = None
-        self.failure = None
-        self.abort_requested = None   # the reason of an abort (a signal), once asked
-        self.info = None
-        self.generation = None
-        self.saved = {}
-        self.backup_path = None
-        self.written = False          # anything written to the device yet
-        self.reset_done = False
-        self.applied = False
-        self.persisted = False
-        self.restored = False         # the rollback wrote everything back
         self.resets = 0               # spontaneous resets ridden out
         self.samples = []             # (t, mag, accel, gyro) during collection, then verification
         self.collected = None         # Samples of the raw field collected, once solved (for the history)
@@ -77,35 +69,17 @@ class Calibration(Collecting, Closing):
         self.onboard_raw = None
         self.host_raw = None
         self.solution = None          # (C, B) written to register 23, raw frame
-        self.applied_values = None    # (register 23, register 44) as applied, to compare before WNV
         self.source = None
         self.source_reason = None
         self.verification = None
         self.offsets_only = False     # planar motion, offsets only as asked
-        self.notes = []
-        self.events = []              # (phase, text) for a front end to show
         self.stream = "ascii"         # which output is listened to: "ascii", or "binary" (registers 75-77)
         self.stream_changed = ()      # the output registers the run changed to listen (restored after)
         self.binary_paused = False    # the binary outputs paused (the link refused both: error 12)
-        self._queue, self._replies, self._then, self._in_run, self._after = [], [], None, False, None
         self._collect_start = None
         self._verify_start = None
         self._last_fit = -math.inf
         self._still_since = None
-        self._rollback, self._rollback_errors = [], []
-
-    # ---- the one transition function ---------------------------------------------------------
-
-    def _enter(self, phase, now):
-        if self.phase is not None and self._phase_started is not None:
-            self.phase_seconds[self.phase] = self.phase_seconds.get(self.phase, 0.0) + now - self._phase_started
-        self.phase = phase
-        self._phase_started = now
-        if phase == "done":
-            self.progress = 100 if self.passed() else min(self.progress, 99)
-        elif phase != "rollback":
-            self.progress = max(self.progress, PROGRESS[phase])
-        self.events.append((phase, "phase " + phase))
 
     def passed(self):
         """Whether the run succeeded: applied (or a dry run verified), with no failure and no abort."""
@@ -124,16 +98,6 @@ class Calibration(Collecting, Closing):
     def start(self, now):
         self._enter("identify", now)
         return self._run([Read(ModelNumber), Read(FirmwareVersion), Read(SerialNumber)], self._identified, now)
-
-    def abort(self, now, reason="interrupted", message="interrupted", kind=None):
-        """Stop at once (a signal, Ctrl-C): roll back whatever was written. Returns the next action,
-        or None while a rollback is already under way (it goes on: a second signal changes nothing)."""
-        if self.phase in ("rollback", "done"):
-            return None
-        self.abort_requested = reason
-        if self.failure is None:
-            self.failure = Failure(reason, message, kind or Interrupted)
-        return self._fail_now(now)
 
     def device_reset(self, now):
         """The runner saw the device reset on its own (it fell silent, then its registers read back
@@ -173,112 +137,20 @@ class Calibration(Collecting, Closing):
         self.predicted, self.host, self._last_fit = math.inf, None, -math.inf
         self.seen.forget()   # what was seen before the reset is not in the samples any more
 
-    def step(self, now, reply=None, samples=None, answer=None):
-        if self.phase == "done":
-            return Done(self.report())
-        if isinstance(reply, BaseException) and not isinstance(reply, VnhostError):
-            raise reply
+    def _reply_handled(self, now, reply):
+        """Error 12 while checking the stream: the link cannot carry the ASCII output beside the
+        binary outputs, so those are paused (and restored after) and the check starts again."""
         if isinstance(reply, DeviceError) and reply.code == 12 and self.phase == "check" and \
                 not self.binary_paused and binary_pausable(self.saved):
-            # the link cannot carry the ASCII output beside the binary outputs: pause those, then retry
             self.binary_paused = True
             self.notes.append("the binary outputs were paused during the run: the link could not carry the "
                               "ASCII output beside them (error 12); they are restored after")
             self._queue, self._in_run, self._after = [], False, None
             return self._check(now)
-        if isinstance(reply, VnhostError) and self.phase != "rollback":
-            return self._device_failed(now, reply)
-        if self._in_run:
-            return self._next(now, reply)
-        handler, self._after = self._after, None
-        try:
-            return handler(now, reply=reply, samples=samples, answer=answer)
-        except Failure as failure:
-            return self._fail(now, failure)
+        return None
 
-    # ---- sequencing --------------------------------------------------------------------------
+    def _backup_file_wanted(self):
+        return not self.options.dry_run   # a dry run writes nothing, so it needs no backup file
 
-    def _run(self, actions, then, now):
-        """Do ``actions`` in turn (register operations), collect their replies, then call ``then``."""
-        self._queue = list(actions)
-        self._replies = []
-        self._then = then
-        self._in_run = True
-        return self._next(now, None, first=True)
-
-    def _next(self, now, reply, first=False):
-        if not first:
-            self._replies.append(reply)
-        if self._queue:
-            action = self._queue.pop(0)
-            self._after = None
-            return action
-        then, replies = self._then, self._replies
-        self._in_run = False
-        try:
-            return then(now, replies)
-        except Failure as failure:
-            return self._fail(now, failure)
-
-    def _wait(self, action, handler):
-        self._after = handler
-        return action
-
-    def _done(self, now):
-        self._enter("done", now)
-        return Done(self.report())
-
-    # ---- failure and rollback ---------------------------------------------------------------
-
-    def _device_failed(self, now, exc):
-        kind = type(exc)
-        if isinstance(exc, (PortError, NoDeviceError)):
-            reason, kind = "device_lost", PortError   # it answered when the run began: lost mid-run
-        elif isinstance(exc, ConfigError):
-            reason = "backup_failed"
-        else:
-            reason = "protocol_error"
-        return self._fail(now, Failure(reason, str(exc), kind, port_closed=isinstance(exc, PortError)))
-
-    def _fail(self, now, failure):
-        if self.failure is None:
-            self.failure = failure
-        return self._fail_now(now)
-
-    def _fail_now(self, now):
-        self._queue = []
-        self._in_run = False
-        if not self.written or self.phase in ("rollback", "done") or self.persisted:
-            return self._done(now)
-        if self.failure.port_closed:
-            self.notes.append("the port failed: the registers could not be restored; run "
-                              "`vnhost restore {}` once the device is back".format(self.backup_path))
-            return self._done(now)
-        self._enter("rollback", now)
-        self.applied = False
-        current47 = None if self.reset_done else self.saved.get(CalculatedMagCal)
-        plan, note = restore_plan(self.saved, self.generation, current47)
-        if note:
-            self.notes.append(note)
-        self._rollback = list(plan)
-        self._rollback_errors = []
-        return self._rollback_next(now)
-
-    def _rollback_next(self, now):
-        if not self._rollback:
-            if self._rollback_errors:
-                self.notes.append("rollback incomplete ({}); run `vnhost restore {}`".format(
-                    "; ".join(self._rollback_errors), self.backup_path))
-            else:
-                self.restored = True
-            return self._done(now)
-        value = self._rollback.pop(0)
-        self._after = self._rolled_back
-        return Write(value, True)
-
-    def _rolled_back(self, now, reply=None, **_):
-        if isinstance(reply, VnhostError):
-            self._rollback_errors.append(str(reply))
-            if isinstance(reply, (PortError, NoDeviceError)):
-                self._rollback = []
-        return self._rollback_next(now)
+    def _after_backup(self, now):
+        return self._check(now)

@@ -1,8 +1,8 @@
-"""The calibration machine's first phases: identify, backup, check, prepare, reset, collect, stop.
+"""The calibration machine's first phases: identify, check, prepare, reset, collect, stop.
 
 A mixin of ``machine.Calibration`` (whose ``__init__`` holds all the state): each method is one
 phase's entry or the handler of what a phase asked for, and hands on through ``_enter``, ``_run``
-and ``_wait``. What these phases judge by is pure and lives elsewhere: the output listened to in
+and ``_wait``; the backup between identify and check is ``transaction``'s. What these phases judge by is pure and lives elsewhere: the output listened to in
 ``streams``, the completion rule and the coverage in ``collection``, the limits in ``limits``.
 """
 
@@ -11,9 +11,8 @@ import numpy as np
 from ..errors import NoDeviceError
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput, MagCalControl, MagCompensation,
                          firmware_generation)
-from .backup import BACKED_UP, backup_data
 from .collection import completeness, enough, quick_fit, still_advice
-from .contract import PROGRESS, Failure, Listen, Prompt, Read, SaveBackup, Write
+from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
 from .limits import (CHECK_SECONDS, FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES)
 from .streams import stream_writes
@@ -35,18 +34,7 @@ class Collecting:
         model, firmware, serial = replies
         self.generation = firmware_generation(firmware.version)
         self.info = DeviceInfo(model.model, None, serial.serial_number, firmware.version, self.generation)
-        self._enter("backup", now)
-        return self._run([Read(cls) for cls in BACKED_UP], self._backed_up, now)
-
-    def _backed_up(self, now, replies):
-        self.saved = {cls: value for cls, value in zip(BACKED_UP, replies) if value is not None}
-        if self.options.dry_run:
-            return self._check(now)
-        return self._wait(SaveBackup(backup_data(self.info, self.saved, self.port)), self._backup_saved)
-
-    def _backup_saved(self, now, reply, **_):
-        self.backup_path = reply
-        return self._check(now)
+        return self._back_up(now)
 
     def _stream_writes(self):
         """The writes that give the output listened to a magnetometer and an accelerometer, if needed."""

@@ -45,11 +45,12 @@ class Quiet:
 
 class Runner:
     def __init__(self, device, options=None, backup_dir=None, ui=None, port=None, journal=None,
-                 replug_grace=REPLUG_GRACE):
+                 replug_grace=REPLUG_GRACE, machine=None):
         self.device = device
         self.replug_grace = replug_grace
         self._written = {}            # register class -> the value last written and read back
-        self.machine = Calibration(options or Options(), port=port)
+        # a calibration unless told: any transaction.Transaction (``apply.Apply``) runs the same way
+        self.machine = machine or Calibration(options or Options(), port=port)
         self.backup_dir = backup_dir or default_backup_dir()
         self.ui = ui or Quiet()
         self.port = port
@@ -139,11 +140,8 @@ class Runner:
         if self.journal is None:
             return
         if self.entry is None and isinstance(action, (Write, Persist)) and m.phase != "rollback":
-            self.entry = self.journal.begin(
-                "calibrate", m.info, self.port, m.saved, m.generation, m.backup_path,
-                intent=["asynchronous output with the magnetometer if it has none", "HSIOutput register 23 only",
-                        "HSIMode reset then run (register 47 cleared)", "the solution to register 23, HSIMode off",
-                        "WNV after verification"])
+            self.entry = self.journal.begin(m.command, m.info, self.port, m.saved, m.generation, m.backup_path,
+                                            intent=list(m.intent))
         if isinstance(action, Persist) and self.entry is not None:
             from .backup import encode_registers
             value, control = m.applied_values
@@ -188,7 +186,8 @@ class Runner:
             if isinstance(action, Prompt):
                 return {"answer": self.ui.prompt(action.key, action.text)}
         except (NoResponseError, PortError) as exc:
-            seen = self._ride_out(exc) if attempt < ATTEMPTS and not isinstance(action, (SaveBackup, Prompt)) else None
+            rides_out = self.machine.rides_out and not isinstance(action, (SaveBackup, Prompt))
+            seen = self._ride_out(exc) if attempt < ATTEMPTS and rides_out else None
             if seen == "reset":
                 return _RESET
             if seen == "back":
@@ -331,40 +330,14 @@ def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, jour
     """Write a solution (raw frame, Gauss) to register 23 and set HSIOutput to register 23 only.
 
     The registers are backed up first (the procedure's backup) and the intent journaled; on any
-    failure they are written back with the procedure's rules. Returns (backup path, notes)."""
-    import numpy as np
-    from ..registers import HsiOutput, MagCalControl, MagCompensation
-    from .backup import BACKED_UP, OPTIONAL, backup_data, encode_registers, restore_registers
+    failure they are written back with the procedure's rules (``apply.Apply``, a transaction like a
+    calibration), and the device's error is raised. Returns (backup path, notes)."""
+    from .apply import Apply
     info = device.info or device.identify()
-    saved = {cls: device.read_optional(cls) if cls in OPTIONAL else device.read_register(cls) for cls in BACKED_UP}
-    saved = {cls: value for cls, value in saved.items() if value is not None}
-    path = write_backup(backup_dir or default_backup_dir(), backup_data(info, saved, port))
-    C = np.asarray(C, float)
-    value = MagCompensation(tuple(tuple(float(v) for v in row) for row in C), tuple(float(v) for v in B))
-    control = saved[MagCalControl].replace(device.generation, output=HsiOutput.REGISTER_23)
-    entry = None
-    if journal is not None:
-        entry = journal.begin("apply", info, port, saved, device.generation, path,
-                              intent=["the solution to register 23", "HSIOutput register 23 only"] +
-                              (["WNV"] if persist else []))
-    try:
-        device.write_register(value)
-        device.write_register(control)
-        if persist:
-            if entry is not None:
-                entry.update(phase="persist", applied=encode_registers({MagCompensation: value, MagCalControl: control}))
-            device.write_settings()
-    except BaseException:
-        try:
-            restore_registers(device, saved, device.generation)
-            if entry is not None:
-                entry.clear()
-        except VnhostError as exc:
-            log.error("could not restore the registers (%s): run `vnhost restore %s` or `vnhost recover`", exc, path)
-        raise
-    if entry is not None:
-        entry.clear()
-    notes = []
-    if saved[MagCalControl].output(device.generation) is HsiOutput.ONBOARD:
-        notes.append("HSIOutput was 'use on-board'; it is now register 23 only, so register 47 no longer applies")
-    return path, notes
+    runner = Runner(device, backup_dir=backup_dir, port=port, journal=journal,
+                    machine=Apply(C, B, info, persist, port))
+    report = runner.run()
+    failure = runner.machine.failure
+    if report["status"] != "passed":
+        raise failure.cause if failure.cause is not None else failure.kind(failure.message)
+    return report["backup"], report["notes"]
