@@ -18,6 +18,7 @@ import numpy as np
 
 from ..geometry import attitude_grid, headings
 from ..solver.fit import PREDICTION_SIGMAS
+from .frames import raw_field
 from .validation import implausible
 
 #: source: "host", "onboard" or "onboard+gravity"; C, B for the raw field; predicted: degrees;
@@ -32,7 +33,7 @@ def heading_differences(a, b, dip_deg):
     rotations, tilts, _ = attitude_grid()
     I = math.radians(dip_deg)
     field = np.einsum("nji,j->ni", rotations, np.array([math.cos(I), 0.0, math.sin(I)]))
-    raw = field @ np.linalg.inv(Cb).T + Bb
+    raw = raw_field(field, Cb, Bb)
     d = headings((raw - Ba) @ Ca.T, tilts) - headings(field, tilts)
     return np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d))))
 

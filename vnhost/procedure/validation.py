@@ -38,7 +38,8 @@ def implausible(C, B, raw=None):
     if np.linalg.norm(B) > MAX_HARD_IRON_G:
         return "the hard iron is implausible ({:.2f} G)".format(np.linalg.norm(B))
     if raw is not None:
-        radius = float(np.median(np.linalg.norm((np.asarray(raw) - B) @ C.T, axis=1)))
+        from ..solver.metrics import compensate
+        radius = float(np.median(np.linalg.norm(compensate(raw, C, B), axis=1)))
         if not MIN_RADIUS_G <= radius <= MAX_RADIUS_G:
             return "the compensated field radius {:.3f} G is implausible".format(radius)
     return None
@@ -57,9 +58,9 @@ def verification(data, C, B, options, rotation_cov=None, gyro_consistent=None, p
     of the sphere covered, and ``passed`` (the verdict, with MIN_VERIFY_GRID_PCT of the sphere
     unless the motion was ``planar`` as asked)."""
     from ..solver.coverage import coverage
-    from ..solver.metrics import verify
+    from ..solver.metrics import compensate, verify
     m = verify(data, C, B, options.max_norm_variation, rotation_cov=rotation_cov, gyro_consistent=gyro_consistent)
-    X = data.mag if C is None else (data.mag - B) @ np.asarray(C).T
+    X = data.mag if C is None else compensate(data.mag, C, B)
     grid = coverage(X, np.zeros(3))["grid_filled_pct"]
     needed = 0.0 if planar else MIN_VERIFY_GRID_PCT
     v = verdict(m, options.max_norm_variation, options.max_dip_spread)
