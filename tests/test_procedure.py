@@ -331,3 +331,19 @@ def test_options_are_validated_when_made():
                 {"max_dip_spread": float("nan")}, {"dry_run": True, "source": "onboard"}):
         with pytest.raises(ConfigError):
             Options(**bad)
+
+
+def test_a_vnimu_stream_is_switched_since_its_magnetometer_is_uncompensated():
+    """VNIMU carries the field before registers 23 and 47 (the manual): a calibration reads the output
+    as compensated, so it listens to VNYMR instead and puts VNIMU back; on a device whose register 23
+    is far from identity, reading VNIMU as compensated would have solved the wrong frame."""
+    from vnhost.procedure.streams import LISTENED_TYPES, stream_writes
+    from vnhost.registers import AsyncDataOutputFrequency, AsyncDataOutputType
+    from vnhost.sim.montecarlo import calibrate_once
+    saved = {AsyncDataOutputType: AsyncDataOutputType(19), AsyncDataOutputFrequency: AsyncDataOutputFrequency(40)}
+    assert 19 not in LISTENED_TYPES
+    assert stream_writes(saved)[1] == [Write(AsyncDataOutputType(14), True)]
+    run = calibrate_once({"seed": 3, "ascii_output": 19, "calibrated": 1, "drift": "0.05,-0.03,0.02"})
+    report = run["report"]
+    assert report["status"] == "passed", report.get("message")
+    assert run["true"]["heading_error_worst_deg"] < 0.5

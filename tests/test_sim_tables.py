@@ -60,7 +60,7 @@ def test_rates_and_async_types():
 def test_async_layouts():
     assert set(wire.ASYNC_LAYOUT) == set(protocol.ASYNC_LAYOUT)
     for header, groups in wire.ASYNC_LAYOUT.items():
-        sim = tuple(("mag" if g == "mag_imu" else g, wire.GROUPS[g][0]) for g in groups)
+        sim = tuple(("mag" if g == "mag_uncomp" else g, wire.GROUPS[g][0]) for g in groups)
         assert sim == protocol.ASYNC_LAYOUT[header], header
 
 
@@ -96,11 +96,7 @@ def _client_sizes():
     return [(g, f, size) for g, sizes in sorted(binary.SIZES.items()) for f, size in enumerate(sizes) if size]
 
 
-@pytest.mark.parametrize("group,field,size", [
-    pytest.param(*row, marks=pytest.mark.xfail(strict=True, reason=(
-        "vnhost.binary.SIZES has 32 bytes for GNSS field 12, which VectorNav's SDK 0.99 gives as "
-        "Gnss1TimeInfo, 2 bytes (field 13, Gnss1Dop, 28)"))) if row[:2] == (3, 12) else row
-    for row in _client_sizes()])
+@pytest.mark.parametrize("group,field,size", _client_sizes())
 def test_binary_field_sizes(group, field, size):
     assert wire.BINARY_SIZES[group][field] == size
 

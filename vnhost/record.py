@@ -52,7 +52,7 @@ class RawOutput:
                 d.write_register(wanted)
             if reg23 != MagCompensation():
                 d.write_register(MagCompensation())
-            if ador.ador not in MAG_ACCEL_TYPES:   # the output listened to: as a calibration sets it
+            if ador.ador not in MAG_ACCEL_TYPES:   # VNIMU too: with register 23 at identity its field is raw
                 d.write_register(AsyncDataOutputType(STREAM_TYPE, ador.port))
             if rate.rate == 0:
                 d.write_register(AsyncDataOutputFrequency(STREAM_RATE, rate.port))

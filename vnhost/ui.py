@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from .procedure.machine import TARGET_PREDICTED_DEG, VERIFY_SECONDS
+from .procedure.limits import TARGET_PREDICTED_DEG, VERIFY_SECONDS
 from .solver.coverage import coverage
 from .solver.ellipsoid import sphere_seed
 

@@ -5,13 +5,13 @@ the work is the procedure's (``procedure.runner``, imported when the command run
 numpy): these turn options into its arguments and its results into text and exit codes.
 """
 
-import os
 import sys
 
 import click
 
 from ..device import Device
 from ..errors import ProtocolError, RejectedError
+from ..procedure.backup import default_backup_dir
 from ..procedure.journal import Journal, in_process, recover as complete
 from .common import journal, keep, open_device, state_dir_or_default, to_json
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, exits, json_option, number_option,
@@ -79,7 +79,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
                       confirm=interactive, max_predicted=max_predicted)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
     state_dir = state_dir_or_default(state_dir)
-    backup_dir = backup_dir or os.path.join(state_dir, "backups")
+    backup_dir = backup_dir or default_backup_dir(state_dir)
     with open_device(port, baud, state_dir) as device:
         if device.info.serial_number is None:
             raise ProtocolError(NO_SERIAL_NUMBER)
@@ -109,8 +109,8 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
 @state_dir_option
 def apply(port, baud, path, persist, backup_dir, state_dir):
     """Write a solution (a fit -o file or a calibration report) to register 23; HSIOutput register 23 only."""
-    from ..procedure.machine import implausible
-    from ..procedure.runner import apply_solution, default_backup_dir
+    from ..procedure.runner import apply_solution
+    from ..procedure.validation import implausible
     from ..solver.formats import load_solution
     C, B, units = load_solution(path)
     if units not in ("G", "Gauss"):

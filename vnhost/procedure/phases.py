@@ -17,11 +17,7 @@ from .frames import raw_samples, raw_samples_onboard
 from .limits import (CHECK_SECONDS, FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES)
 from .streams import stream_writes
 
-try:
-    from ..registers import DeviceInfo
-except ImportError:   # until the device branch (DeviceInfo in registers, pure) is merged: never the client
-    from collections import namedtuple
-    DeviceInfo = namedtuple("DeviceInfo", "model hardware_revision serial_number firmware generation")
+from ..registers import DeviceInfo
 
 #: Share of the progress bar collection may fill (from PROGRESS["collect"]), as it completes.
 COLLECT_PROGRESS_SPAN = 45

@@ -16,7 +16,7 @@ import os
 import signal
 
 from ..errors import ConfigError, NoResponseError, PortError, VnhostError
-from .backup import default_backup_dir, same, write_backup  # noqa: F401 (the CLI takes it from here)
+from .backup import default_backup_dir, same, write_backup
 from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
 
 log = logging.getLogger(__name__)

@@ -2,7 +2,8 @@
 
 The asynchronous ASCII output (registers 6 and 7) carries the magnetometer in some of its types
 (``protocol.ASYNC_LAYOUT`` says which: ``MAG_ACCEL_TYPES`` and ``COMPENSATED_MAG_TYPES``, which the
-machine, ``record`` and ``check`` all take from here); a binary output (registers 75-77) that
+machine, ``record`` and ``check`` all take from here; VNIMU's is uncompensated, before registers 23
+and 47, so a calibration, which reads the output as compensated, switches it to VNYMR); a binary output (registers 75-77) that
 another program set up may carry it instead, and is then listened to as it is. Also the writes a
 run makes to its output and undoes before the end. Pure: values in, values out.
 """
@@ -10,14 +11,11 @@ run makes to its output and undoes before the end. Pure: values in, values out.
 from ..registers import BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType
 from .contract import Write
 
-try:   # the device branch derives these in protocol, from ASYNC_LAYOUT
-    from ..protocol import COMPENSATED_MAG_TYPES, MAG_ACCEL_TYPES
-except ImportError:   # until it is merged: the same sets, derived here (the lead drops this branch)
-    from ..protocol import ASYNC_LAYOUT, ASYNC_TYPES
-    _carried = {ador: {name for name, _ in ASYNC_LAYOUT[h]} for ador, h in ASYNC_TYPES.items() if h}
-    MAG_ACCEL_TYPES = frozenset(a for a, groups in _carried.items() if {"mag", "accel"} <= groups)
-    COMPENSATED_MAG_TYPES = frozenset(a for a, groups in _carried.items()
-                                      if "mag" in groups and ASYNC_TYPES[a] != "IMU")   # VNIMU's is uncompensated
+from ..protocol import COMPENSATED_MAG_TYPES, MAG_ACCEL_TYPES
+
+#: What a calibration listens to as it is: the magnetometer with the accelerometer, compensated as the
+#: output is (VNIMU's magnetometer is uncompensated, before registers 23 and 47: the run switches it).
+LISTENED_TYPES = MAG_ACCEL_TYPES & COMPENSATED_MAG_TYPES
 
 #: The type and rate (Hz) the run sets when the output carries no magnetometer and accelerometer.
 STREAM_TYPE = 14   # VNYMR
@@ -30,7 +28,7 @@ def binary_source(saved):
     """The binary output (registers 75-77) that streams the magnetometer and the accelerometer,
     when the ASCII output does not (a device another program set up), else None."""
     from ..binary import carries
-    if saved[AsyncDataOutputType].ador in MAG_ACCEL_TYPES and saved[AsyncDataOutputFrequency].rate:
+    if saved[AsyncDataOutputType].ador in LISTENED_TYPES and saved[AsyncDataOutputFrequency].rate:
         return None
     for cls in BINARY_OUTPUTS:
         if cls in saved and carries(saved[cls], "mag", "accel"):
@@ -49,7 +47,7 @@ def stream_writes(saved, binary_paused=False):
     actions = []
     if binary_paused:
         actions += [Write(saved[cls].off(), True) for cls in BINARY_OUTPUTS if cls in saved and saved[cls].rate()]
-    if ador.ador not in MAG_ACCEL_TYPES:
+    if ador.ador not in LISTENED_TYPES:
         actions.append(Write(AsyncDataOutputType(STREAM_TYPE, ador.port), True))
     if rate.rate == 0:
         actions.append(Write(AsyncDataOutputFrequency(STREAM_RATE, rate.port), True))

@@ -130,7 +130,7 @@ class BinaryOutputs:
         if reg == 15:
             return list(s["quat"]) + list(s["mag"]) + list(s["accel"]) + list(s["gyro"])
         if reg == 54:
-            return list(s["mag_imu"]) + list(s["accel"]) + list(s["gyro"]) + [s["temp"][0], s["pressure"][0]]
+            return list(s["mag_uncomp"]) + list(s["accel"]) + list(s["gyro"]) + [s["temp"][0], s["pressure"][0]]
         if reg == 80:
             last = getattr(self, "_last_register_delta", 0.0)
             self._last_register_delta = now

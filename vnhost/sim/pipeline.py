@@ -63,14 +63,14 @@ def effective(reg23, reg44, reg47, generation):
 
 
 def measure(world, motion, t, rng, regs, generation):
-    """Every sensor value at time t, by the group names of ``wire.GROUPS``, and ``mag_uncomp`` (the
-    raw field, which the binary outputs' IMU group carries)."""
+    """Every sensor value at time t, by the group names of ``wire.GROUPS`` (``mag_uncomp``, the raw
+    field before registers 23 and 47, is what VNIMU, register 54 and the binary IMU group carry)."""
     R, omega, linear, position = motion.state(t)
     raw = world.raw_mag(R, t, rng, position)
-    after23, mag = compensate(raw, regs, generation)
+    _, mag = compensate(raw, regs, generation)
     return {
         "ypr": ypr_from_matrix(R), "quat": quaternion_from_matrix(R), "mag": tuple(mag),
-        "mag_imu": tuple(after23), "accel": tuple(world.accel(R, rng, linear)),
+        "accel": tuple(world.accel(R, rng, linear)),
         "gyro": tuple(world.gyro(omega, rng)), "temp": (25.0,), "pressure": (101.325,),
         "mag_uncomp": tuple(raw),
     }

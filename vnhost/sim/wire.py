@@ -84,9 +84,9 @@ def format_fields(kinds, values, number_format):
 # ---- asynchronous output -------------------------------------------------------------------------
 
 #: The sensor groups: (values, fixed field format), the widths of VectorNav's sample VNYMR line.
-#: ``mag`` is the magnetic output (after registers 23 and 47 as HSIOutput says); ``mag_imu``, VNIMU's,
-#: is the field after register 23 (before register 47), as the simulator has always sent it.
-GROUPS = {"ypr": (3, "%+08.3f"), "quat": (4, "%+09.6f"), "mag": (3, "%+08.4f"), "mag_imu": (3, "%+08.4f"),
+#: ``mag`` is the magnetic output (after registers 23 and 47 as HSIOutput says); ``mag_uncomp``, VNIMU's,
+#: is the uncompensated field (before registers 23 and 47), as the manual says.
+GROUPS = {"ypr": (3, "%+08.3f"), "quat": (4, "%+09.6f"), "mag": (3, "%+08.4f"), "mag_uncomp": (3, "%+08.4f"),
           "accel": (3, "%+07.3f"), "gyro": (3, "%+010.6f"), "temp": (1, "%+05.1f"),
           "pressure": (1, "%+07.3f")}
 
@@ -94,7 +94,7 @@ GROUPS = {"ypr": (3, "%+08.3f"), "quat": (4, "%+09.6f"), "mag": (3, "%+08.4f"), 
 ASYNC_LAYOUT = {
     "YPR": ("ypr",), "QTN": ("quat",), "QMR": ("quat", "mag", "accel", "gyro"), "MAG": ("mag",),
     "ACC": ("accel",), "GYR": ("gyro",), "MAR": ("mag", "accel", "gyro"),
-    "YMR": ("ypr", "mag", "accel", "gyro"), "IMU": ("mag_imu", "accel", "gyro", "temp", "pressure"),
+    "YMR": ("ypr", "mag", "accel", "gyro"), "IMU": ("mag_uncomp", "accel", "gyro", "temp", "pressure"),
 }
 
 #: The registers that read the groups of an asynchronous line (printed as other registers are).
