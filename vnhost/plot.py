@@ -1,30 +1,64 @@
-"""Pictures of a calibration, as AN012's figures 1 to 4 show it (needs the ``plot`` extra: matplotlib).
+"""Pictures of any recording, and of its calibration where there is one (needs the ``plot`` extra: matplotlib).
 
-One PNG, four panels:
+One PNG, three rows:
 
-1. the samples as recorded, in 3-D, with the fitted ellipsoid (AN012 figure 1: hard iron moves the
-   sphere, soft iron squashes it);
-2. the same samples compensated, with the sphere they should lie on (figure 2);
-3. the norm of the field against sample number, before and after, with AN012's +-1 % band
-   (figures 3 and 4);
-4. the coverage map: where the field has been seen from, on the 100-cell equal-area grid, with
+1. the samples in 3-D: as recorded, with the fitted ellipsoid (AN012 figure 1: hard iron moves the
+   sphere, soft iron squashes it), and compensated, on the sphere they should lie on (figure 2);
+2. the raw samples in three projections (X-Y, X-Z, Y-Z), with the ellipsoid's outline where there is
+   a fit: a planar drive shows as a circle in one projection and a line in the other two;
+3. the norm of the field against time, before and after, with AN012's +-1 % band (figures 3 and 4),
+   and the coverage map: where the field has been seen from, on the 100-cell equal-area grid, with
    AN012's 8 bins counted.
 
-Read without explanation: both 3-D panels share their axis limits and mark the origin (so the
-offset shows as the distance between the raw cloud and the cross), the colour of a sample is its
-time with a colour bar saying so, the coverage map has a legend. A check's samples are the output
-as it is (already compensated): its figure has one 3-D panel, not two identical ones.
+Every recording is drawn. Where nothing can be fitted (a planar drive, a device that hardly turned,
+a failed calibration's report) the raw rows are drawn all the same and the reason takes the place
+of the compensated panel; it also goes to stderr as a warning. That is when a picture helps most:
+the troubleshooting advice is to record and plot.
+
+Read without explanation: the 3-D panels and the projections share their axis limits and mark the
+origin (so the offset shows as the distance between the raw cloud and the cross), the colour of a
+sample is its time with a colour bar saying so, the coverage map has a legend. A check's samples are
+the output as it is (already compensated): its figure has one 3-D panel, not two identical ones.
 
 The input is a sample file (fitted here on the host) or a report kept by ``vnhost calibrate`` or
-``vnhost check`` (its samples and the solution it wrote; a check's samples are already compensated).
+``vnhost check`` (its samples and the solution it wrote).
 """
 
 import json
+import logging
 import os
+import re
+import textwrap
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
-from .errors import ConfigError, NotEnoughDataError
+from .errors import ConfigError, NotEnoughDataError, RejectedError
+
+log = logging.getLogger(__name__)
+PROJECTIONS = ((0, 1), (0, 2), (1, 2))   # X-Y, X-Z, Y-Z
+MAX_POINTS = 3000                        # samples drawn per panel (every n-th of a longer recording)
+
+
+@dataclass
+class Drawing:
+    """What a figure shows: the samples, the solution (C, B) if there is one, and a sentence about it."""
+    title: str
+    samples: object                      # a solver.data.Samples
+    C: Optional[np.ndarray] = None
+    B: Optional[np.ndarray] = None
+    compensated: bool = False            # the samples are a check's output, compensated already
+    note: str = ""                       # the fit in a few words, or why there is none
+
+    @property
+    def fitted(self):
+        return self.C is not None
+
+    @property
+    def centred(self):
+        """The compensated samples (Y) lie about the origin: fitted here, or a check's output."""
+        return self.fitted or self.compensated
 
 
 def _pyplot():
@@ -37,8 +71,19 @@ def _pyplot():
     return plt
 
 
+def _host_fit(path, samples):
+    from .solver.fit import fit
+    name = os.path.basename(path)
+    try:
+        solution = fit(samples)
+    except (RejectedError, NotEnoughDataError) as exc:
+        return Drawing(name + " (not fitted)", samples, note="not fitted: {}".format(exc))
+    return Drawing(name + " (host fit, model {})".format(solution.model), samples, solution.C, solution.B,
+                   note="host fit, model {}".format(solution.model))
+
+
 def load(path):
-    """(title, samples, C, B, compensated) for a sample file or a kept report."""
+    """The Drawing for a sample file (fitted here, if it can be) or a kept report."""
     from .solver.data import read_samples
     report = None
     if path.endswith(".json"):
@@ -48,11 +93,7 @@ def load(path):
         except (OSError, ValueError) as exc:
             raise ConfigError("cannot read {}: {}".format(path, exc)) from None
     if not isinstance(report, dict):
-        samples = read_samples(path)
-        from .solver.fit import fit
-        solution = fit(samples)
-        return os.path.basename(path) + " (host fit, model {})".format(solution.model), samples, \
-            solution.C, solution.B, False
+        return _host_fit(path, read_samples(path))
     if not report.get("samples_file"):
         raise NotEnoughDataError("{} keeps no samples to draw (only reports kept by vnhost calibrate or "
                                  "vnhost check under --state-dir do)".format(path))
@@ -61,11 +102,25 @@ def load(path):
     title = "{} {}, {}, serial number {}".format(kind, report.get("status"), title_time(report.get("time")),
                                                  report.get("serial_number"))
     if kind == "check":
-        return title, samples, None, None, True
+        return Drawing(title, samples, compensated=True,
+                       note="a check's samples are the device's output, compensated by the calibration in "
+                            "place: nothing is fitted here")
     solution = report.get("solution") or report.get("host_solution") or report.get("onboard_solution")
     if not solution:
-        raise NotEnoughDataError("{} has no solution to draw".format(path))
-    return title, samples, np.array(solution["C"], float), np.array(solution["B"], float), False
+        why = report.get("message") or report.get("reason") or "the calibration found no solution"
+        return Drawing(title, samples, note="no solution in this report: {}".format(why))
+    return Drawing(title, samples, np.array(solution["C"], float), np.array(solution["B"], float),
+                   note="the solution this calibration chose ({})".format(report.get("source") or "source unknown"))
+
+
+def title_time(text):
+    """A report's UTC time as a person reads it: ``2026-12-16 05:13:03 UTC`` (no microseconds)."""
+    match = re.match(r"(\d{4}-\d\d-\d\d)T(\d\d:\d\d:\d\d)", text or "")
+    return "{} {} UTC".format(*match.groups()) if match else (text or "")
+
+
+def _every(X):
+    return X[::max(1, len(X) // MAX_POINTS)]
 
 
 def _wire_sphere(ax, centre, radius, W=None, colour="0.6"):
@@ -77,9 +132,16 @@ def _wire_sphere(ax, centre, radius, W=None, colour="0.6"):
     ax.plot_wireframe(P[..., 0], P[..., 1], P[..., 2], color=colour, linewidth=0.4)
 
 
+def _outline(C, B, radius, i, j):
+    """The ellipsoid C (m - B) = radius * u seen along the third axis: its outline in the (i, j) plane."""
+    A = radius * np.linalg.inv(C)
+    M = (A @ A.T)[np.ix_((i, j), (i, j))]
+    t = np.linspace(0, 2 * np.pi, 181)
+    return B[[i, j]][:, None] + np.linalg.cholesky(M) @ np.vstack([np.cos(t), np.sin(t)])
+
+
 def _scatter3(ax, X, title, units, when, limits):
-    step = max(1, len(X) // 3000)
-    points = ax.scatter(X[::step, 0], X[::step, 1], X[::step, 2], s=2, c=when[::step], cmap="viridis")
+    points = ax.scatter(*_every(X).T, s=2, c=_every(when), cmap="viridis")
     ax.scatter([0], [0], [0], marker="+", s=120, color="k", linewidths=1.5, depthshade=False,
                label="origin (0, 0, 0)")
     ax.set_title(title, fontsize=9)
@@ -95,92 +157,137 @@ def _scatter3(ax, X, title, units, when, limits):
 
 
 def _cube(*clouds):
-    """The same limits on every axis of every 3-D panel: a cube around all samples and the origin."""
-    P = np.vstack([c for c in clouds] + [np.zeros((1, 3))])
+    """The same limits on every axis of every panel: a cube around all samples and the origin."""
+    P = np.vstack(list(clouds) + [np.zeros((1, 3))])
     lo, hi = P.min(axis=0), P.max(axis=0)
     middle, half = (lo + hi) / 2, 0.55 * float(np.max(hi - lo))
     return [(m - half, m + half) for m in middle]
 
 
-def title_time(text):
-    """A report's UTC time as a person reads it: ``2026-12-16 05:13:03 UTC`` (no microseconds)."""
-    import re
-    match = re.match(r"(\d{4}-\d\d-\d\d)T(\d\d:\d\d:\d\d)", text or "")
-    return "{} {} UTC".format(*match.groups()) if match else (text or "")
+def _note(ax, title, text):
+    """A panel of words: the fit in a few words, or why there is none."""
+    ax.axis("off")
+    ax.set_title(title, fontsize=9)
+    ax.text(0.02, 0.95, "\n".join(textwrap.wrap(text, 56)), transform=ax.transAxes, va="top", ha="left",
+            fontsize=10, color="tab:red" if title.startswith("no fit") else "k",
+            bbox=dict(boxstyle="round", facecolor="0.96", edgecolor="0.7"))
+
+
+def _top_row(fig, grid, d, X, Y, radius, when, when_label, limits):
+    units = d.samples.units
+    ax = fig.add_subplot(grid[0, 0:3], projection="3d")
+    if d.compensated:
+        points = _scatter3(ax, Y, "the output as it is (compensated by the device), on a sphere of radius "
+                           "{:.4g} {}".format(radius, units), units, when, limits)
+        _wire_sphere(ax, np.zeros(3), radius)
+    elif d.fitted:
+        points = _scatter3(ax, X, "raw samples and the fitted ellipsoid (centre: hard iron)", units, when, limits)
+        _wire_sphere(ax, d.B, radius, d.C)
+        ax.scatter(*([b] for b in d.B), marker="x", s=60, color="tab:red", depthshade=False, label="hard iron B")
+    else:
+        points = _scatter3(ax, X, "raw samples (no fit)", units, when, limits)
+    ax.legend(fontsize=7, loc="upper left")
+    if d.fitted and not d.compensated:
+        ax = fig.add_subplot(grid[0, 3:6], projection="3d")
+        points = _scatter3(ax, Y, "compensated, on a sphere of radius {:.4g} {} about the origin".format(
+            radius, units), units, when, limits)
+        _wire_sphere(ax, np.zeros(3), radius)
+        after = np.linalg.norm(Y, axis=1) / radius - 1
+        ax.text2D(0.0, -0.08, "{}; norm after: {:+.2f} % to {:+.2f} % of its median".format(
+            d.note, 100 * after.min(), 100 * after.max()), transform=ax.transAxes, fontsize=7)
+    else:
+        _note(fig.add_subplot(grid[0, 3:6]), "no fit" if not d.compensated else "nothing to fit", d.note)
+    fig.colorbar(points, ax=ax, shrink=0.6, pad=0.1).set_label(when_label, fontsize=8)
+
+
+def _projections(fig, grid, d, X, radius, when, limits):
+    units = d.samples.units
+    for k, (i, j) in enumerate(PROJECTIONS):
+        ax = fig.add_subplot(grid[1, 2 * k:2 * k + 2])
+        S = _every(X)
+        ax.scatter(S[:, i], S[:, j], s=1, c=_every(when), cmap="viridis")
+        ax.plot([0], [0], marker="+", markersize=10, color="k", linestyle="", label="origin")
+        if d.fitted and not d.compensated:
+            ax.plot(*_outline(d.C, d.B, radius, i, j), color="tab:red", lw=0.8, label="fitted ellipsoid")
+            ax.plot([d.B[i]], [d.B[j]], marker="x", color="tab:red", linestyle="", label="hard iron B")
+        elif d.compensated:
+            t = np.linspace(0, 2 * np.pi, 181)
+            ax.plot(radius * np.cos(t), radius * np.sin(t), color="0.5", lw=0.8, label="sphere")
+        ax.set_xlim(*limits[i])
+        ax.set_ylim(*limits[j])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel("{} ({})".format("XYZ"[i], units), fontsize=7)
+        ax.set_ylabel("{} ({})".format("XYZ"[j], units), fontsize=7)
+        ax.set_title("{} as recorded, seen along {}".format("-".join("XYZ"[n] for n in (i, j)),
+                                                             "XYZ"[3 - i - j]), fontsize=9)
+        ax.tick_params(labelsize=6)
+        if k == 0:
+            ax.legend(fontsize=6, loc="upper right", framealpha=0.85)
+
+
+def _norm(fig, grid, d, X, Y, radius, when, when_label):
+    ax = fig.add_subplot(grid[2, 0:3])
+    if not d.compensated:
+        before = np.linalg.norm(X, axis=1)
+        ax.plot(when, 100 * (before / np.median(before) - 1), lw=0.6, color="tab:red", label="before")
+    if d.centred:
+        ax.plot(when, 100 * (np.linalg.norm(Y, axis=1) / radius - 1), lw=0.6, color="tab:blue",
+                label="output" if d.compensated else "after")
+    ax.axhspan(-1, 1, color="tab:green", alpha=0.15, label="AN012: within 1 %")
+    ax.set_xlabel(when_label)
+    ax.set_ylabel("norm - median (% of median)")
+    ax.set_title("the norm of the field" + ("" if d.centred else " (before: no fit to compensate with)"),
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def _coverage(fig, grid, plt, d, Y):
+    from matplotlib.patches import Patch
+    from .solver.coverage import GRID_BANDS, GRID_SECTORS, coverage, directions, grid_cell
+    ax = fig.add_subplot(grid[2, 3:6])
+    centre = np.zeros(3) if d.centred else Y.mean(axis=0)
+    U = directions(Y, centre)
+    counts = np.bincount(grid_cell(U), minlength=GRID_BANDS * GRID_SECTORS).reshape(GRID_BANDS, GRID_SECTORS)
+    ax.imshow(counts > 0, origin="lower", extent=(-180, 180, -1, 1), aspect="auto", cmap="Greens", vmin=0, vmax=1.5)
+    S = _every(U)
+    ax.scatter(np.degrees(np.arctan2(S[:, 1], S[:, 0])), S[:, 2], s=1, color="k")
+    cov = coverage(Y, centre)
+    ax.set_title("coverage{}: bins {}/8, grid {:.0f} % of 100 equal-area cells".format(
+        "" if d.centred else " about the samples' mean", cov["bins_filled"], cov["grid_filled_pct"]), fontsize=9)
+    ax.set_xlabel("azimuth of the field in the device frame (deg)")
+    ax.set_ylabel("z component of its direction")
+    cmap = plt.get_cmap("Greens")
+    ax.legend(handles=[Patch(facecolor=cmap(1 / 1.5), label="grid cell seen"),
+                       Patch(facecolor=cmap(0.0), edgecolor="0.6", label="not seen: turn the device there"),
+                       plt.Line2D([], [], marker="o", markersize=3, linestyle="", color="k",
+                                  label="the field's direction, per sample")],
+              fontsize=7, loc="lower left", framealpha=0.85)
 
 
 def figure(path):
     """The matplotlib figure for ``path`` (see the module docstring)."""
-    from .solver.coverage import GRID_BANDS, GRID_SECTORS, coverage, directions, grid_cell
     from .solver.metrics import compensate
     plt = _pyplot()
-    from matplotlib.patches import Patch
-    title, samples, C, B, compensated = load(path)
-    X = np.asarray(samples.mag, float)
+    d = load(path)
+    X = np.asarray(d.samples.mag, float)
     if len(X) < 3:
         raise NotEnoughDataError("{} has {} samples: nothing to draw".format(path, len(X)))
-    Y = X if C is None else compensate(X, C, B)
+    if not d.centred:
+        log.warning("%s: %s", path, d.note)
+    Y = compensate(X, d.C, d.B) if d.fitted else X
     radius = float(np.median(np.linalg.norm(Y, axis=1)))
-    units = samples.units
-    if samples.t is not None and len(samples.t) == len(X):
-        when, when_label = np.asarray(samples.t, float) - float(samples.t[0]), "time (s)"
+    if d.samples.t is not None and len(d.samples.t) == len(X):
+        when, when_label = np.asarray(d.samples.t, float) - float(d.samples.t[0]), "time (s)"
     else:
         when, when_label = np.arange(len(X), dtype=float), "sample number"
-    fig = plt.figure(figsize=(11, 8.5))
-    fig.suptitle(title, fontsize=11)
+    fig = plt.figure(figsize=(12, 13))
+    fig.suptitle(d.title, fontsize=11)
+    grid = fig.add_gridspec(3, 6, height_ratios=(1.25, 1, 0.9))
     limits = _cube(X, Y)
-
-    if compensated:
-        ax = fig.add_subplot(2, 2, 1, projection="3d")
-        points = _scatter3(ax, Y, "the output as it is (compensated by the device), on a sphere of radius "
-                           "{:.4g} {}".format(radius, units), units, when, limits)
-        _wire_sphere(ax, np.zeros(3), radius)
-        ax.legend(fontsize=7, loc="upper left")
-        fig.colorbar(points, ax=ax, shrink=0.6, pad=0.1).set_label(when_label, fontsize=8)
-    else:
-        ax = fig.add_subplot(2, 2, 1, projection="3d")
-        _scatter3(ax, X, "raw samples and the fitted ellipsoid (centre: hard iron)", units, when, limits)
-        _wire_sphere(ax, B, radius, C)
-        ax.scatter([B[0]], [B[1]], [B[2]], marker="x", s=60, color="tab:red", depthshade=False,
-                   label="hard iron B")
-        ax.legend(fontsize=7, loc="upper left")
-        ax = fig.add_subplot(2, 2, 2, projection="3d")
-        points = _scatter3(ax, Y, "compensated, on a sphere of radius {:.4g} {} about the origin".format(
-            radius, units), units, when, limits)
-        _wire_sphere(ax, np.zeros(3), radius)
-        fig.colorbar(points, ax=ax, shrink=0.6, pad=0.1).set_label(when_label, fontsize=8)
-
-    ax = fig.add_subplot(2, 2, 3 if not compensated else 2)
-    index = np.arange(len(X))
-    if not compensated:
-        before = np.linalg.norm(X, axis=1)
-        ax.plot(index, 100 * (before / np.median(before) - 1), lw=0.6, color="tab:red", label="before")
-    after = np.linalg.norm(Y, axis=1)
-    ax.plot(index, 100 * (after / radius - 1), lw=0.6, color="tab:blue", label="after" if not compensated else "output")
-    ax.axhspan(-1, 1, color="tab:green", alpha=0.15, label="AN012: within 1 %")
-    ax.set_xlabel("sample number")
-    ax.set_ylabel("norm - median (% of median)")
-    ax.set_title("the norm of the field", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
-
-    ax = fig.add_subplot(2, 2, 4 if not compensated else 3)
-    U = directions(Y, np.zeros(3))
-    counts = np.bincount(grid_cell(U), minlength=GRID_BANDS * GRID_SECTORS).reshape(GRID_BANDS, GRID_SECTORS)
-    ax.imshow(counts > 0, origin="lower", extent=(-180, 180, -1, 1), aspect="auto", cmap="Greens", vmin=0, vmax=1.5)
-    step = max(1, len(U) // 3000)
-    ax.scatter(np.degrees(np.arctan2(U[::step, 1], U[::step, 0])), U[::step, 2], s=1, color="k")
-    cov = coverage(Y, np.zeros(3))
-    ax.set_title("coverage: bins {}/8, grid {:.0f} % of 100 equal-area cells".format(
-        cov["bins_filled"], cov["grid_filled_pct"]), fontsize=9)
-    ax.set_xlabel("azimuth of the field in the device frame (deg)")
-    ax.set_ylabel("z component of its direction")
-    green = plt.get_cmap("Greens")(1 / 1.5)
-    ax.legend(handles=[Patch(facecolor=green, label="grid cell seen"),
-                       Patch(facecolor=plt.get_cmap("Greens")(0.0), edgecolor="0.6",
-                             label="not seen: turn the device there"),
-                       plt.Line2D([], [], marker="o", markersize=3, linestyle="", color="k",
-                                  label="the field's direction, per sample")],
-              fontsize=7, loc="lower left", framealpha=0.85)
+    _top_row(fig, grid, d, X, Y, radius, when, when_label, limits)
+    _projections(fig, grid, d, X, radius, when, limits)
+    _norm(fig, grid, d, X, Y, radius, when, when_label)
+    _coverage(fig, grid, plt, d, Y)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     return fig
 
