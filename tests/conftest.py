@@ -1,9 +1,60 @@
-"""Shared fixtures: the simulator in-process and on a real pseudo-terminal."""
+"""Shared fixtures: the simulator in-process and on a real pseudo-terminal; the suite kept out of the
+user's home.
+
+Isolation: before anything of vnhost is imported, HOME, the XDG base directories and VNHOST_STATE_DIR
+point into a temporary folder of this process (each pytest-xdist worker imports this file and gets its
+own), which subprocesses inherit and which goes when the session ends; every test then gets a fresh
+home of its own (``isolated_home``). At the end of the session the real ``~/.local/share/vnhost`` is
+compared with what it was at the start, and the run fails loudly if the suite touched it.
+"""
 
 import contextlib
+import os
+import pwd
+import shutil
+import tempfile
 import threading
 
 import pytest
+
+# the user's real data homes, remembered across xdist workers (they inherit the controller's temporary HOME)
+_REAL_DATA = os.environ.setdefault("_VNHOST_TESTS_REAL_DATA", os.pathsep.join(sorted({
+    os.path.join(os.path.expanduser("~"), ".local", "share"),
+    os.path.join(pwd.getpwuid(os.getuid()).pw_dir, ".local", "share"),
+    os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")})))
+WATCHED = [os.path.join(data, "vnhost") for data in _REAL_DATA.split(os.pathsep)]   # the suite leaves these alone
+
+
+def _homes(base):
+    """The environment that puts every default location of vnhost (and of anything else) under ``base``."""
+    data = os.path.join(base, ".local", "share")
+    return {"HOME": base, "XDG_DATA_HOME": data, "XDG_STATE_HOME": os.path.join(base, ".local", "state"),
+            "XDG_CONFIG_HOME": os.path.join(base, ".config"), "VNHOST_STATE_DIR": os.path.join(data, "vnhost")}
+
+
+def home_snapshot():
+    """What the WATCHED folders hold: every entry's path, size (or "dir") and modification time."""
+    seen = {}
+    for top in WATCHED:
+        if not os.path.lexists(top):
+            seen[top] = None
+            continue
+        for folder, dirs, files in os.walk(top):
+            for name in [""] + files:
+                path = os.path.join(folder, name) if name else folder
+                try:
+                    st = os.lstat(path)
+                except OSError:
+                    continue
+                seen[path] = (st.st_size if name else "dir", st.st_mtime_ns)
+    return seen
+
+
+_AT_START = home_snapshot()
+_SESSION_HOME = tempfile.mkdtemp(prefix="vnhost-tests-")
+os.environ.update(_homes(_SESSION_HOME))
+os.environ.setdefault("XDG_RUNTIME_DIR", os.path.join(_SESSION_HOME, "run"))   # the port PID files
+os.makedirs(os.environ["XDG_RUNTIME_DIR"], exist_ok=True)
 
 from vnhost.device import Device
 from vnhost.sim.clock import RealClock
@@ -56,16 +107,40 @@ def backend(request):
     stack.close()
 
 
-
-def _isolate_state():
-    """No test touches the user's home: the default state directory (reports, backups, journal) and
-    the port PID files point into a temporary folder for the whole session, subprocesses included."""
-    import os
-    import tempfile
-    base = tempfile.mkdtemp(prefix="vnhost-tests-")
-    os.environ["XDG_DATA_HOME"] = os.path.join(base, "data")
-    os.environ.setdefault("XDG_RUNTIME_DIR", os.path.join(base, "run"))
-    os.makedirs(os.environ["XDG_RUNTIME_DIR"], exist_ok=True)
+@pytest.fixture(autouse=True)
+def isolated_home(tmp_path_factory, monkeypatch):
+    """A home of this test's own (HOME, XDG_*, VNHOST_STATE_DIR), inherited by its subprocesses."""
+    home = tmp_path_factory.mktemp("home")
+    for name, value in _homes(str(home)).items():
+        monkeypatch.setenv(name, value)
+    return home
 
 
-_isolate_state()
+def _changes(before, after):
+    return ["{}: {} -> {}".format(path, before.get(path, "absent"), after.get(path, "absent"))
+            for path in sorted(set(before) | set(after)) if before.get(path) != after.get(path)]
+
+
+def pytest_sessionfinish(session, exitstatus):
+    changed = _changes(_AT_START, home_snapshot())
+    if changed:
+        lines = ["the test suite changed the user's state directory (or another process on this machine did "
+                 "while it ran):"] + changed[:20]
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        if reporter is not None:
+            reporter.write_sep("!", "HOME TOUCHED", red=True, bold=True)
+            for line in lines:
+                reporter.write_line(line, red=True)
+        else:
+            print("\n".join(lines))
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(_SESSION_HOME, ignore_errors=True)
+
+
+@pytest.fixture
+def real_state():
+    """``(WATCHED, snapshot)``: the user's real state directories and a function listing what they hold."""
+    return WATCHED, home_snapshot
