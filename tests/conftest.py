@@ -4,7 +4,7 @@ user's home.
 Isolation: before anything of vnhost is imported, HOME, the XDG base directories and VNHOST_STATE_DIR
 point into a temporary folder of this process (each pytest-xdist worker imports this file and gets its
 own), which subprocesses inherit and which goes when the session ends; every test then gets a fresh
-home of its own (``isolated_home``). At the end of the session the real ``~/.local/share/vnhost`` is
+home of its own (``isolated_home``), with its temporary folders in it. At the end of the session the real ``~/.local/share/vnhost`` is
 compared with what it was at the start, and the run fails loudly if the suite touched it.
 """
 
@@ -109,10 +109,16 @@ def backend(request):
 
 @pytest.fixture(autouse=True)
 def isolated_home(tmp_path_factory, monkeypatch):
-    """A home of this test's own (HOME, XDG_*, VNHOST_STATE_DIR), inherited by its subprocesses."""
+    """A home of this test's own (HOME, XDG_*, VNHOST_STATE_DIR), inherited by its subprocesses; the
+    temporary folders it makes with ``tempfile`` (TMPDIR for its subprocesses) go in there too, where
+    pytest cleans them up with the rest of its temporary paths."""
     home = tmp_path_factory.mktemp("home")
     for name, value in _homes(str(home)).items():
         monkeypatch.setenv(name, value)
+    scratch = home / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     return home
 
 

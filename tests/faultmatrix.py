@@ -17,6 +17,7 @@ Used by ``tests/test_fault_matrix.py`` and by ``scripts/fault_matrix.py`` (which
 in ``docs/faults.md``).
 """
 
+import functools
 import json
 import os
 import subprocess
@@ -120,10 +121,19 @@ def _open(seed, **options):
     return Device.open(url)
 
 
-def run_case(phase, fault, seed=21, **options):
+def _with_state(run):
+    """``run`` with a state directory of its own (journal, backups), removed once it returns."""
+    @functools.wraps(run)
+    def in_state(*args, **kwargs):
+        with tempfile.TemporaryDirectory(prefix="vnhost-faults-") as state:
+            return run(*args, state=state, **kwargs)
+    return in_state
+
+
+@_with_state
+def run_case(phase, fault, seed=21, *, state, **options):
     device = _open(seed, **options)
     engine = device.port.sim
-    state = tempfile.mkdtemp()
     before = output_map(engine)
     flash_before = {k: list(v) for k, v in engine.flash.items()}
     runner = Runner(device, Options(), os.path.join(state, "backups"),
@@ -148,7 +158,7 @@ def run_case(phase, fault, seed=21, **options):
         flash_kept = engine.flash == flash_before
         outcome = "failed cleanly" if restored and flash_kept and not wnv else "lost"
         if report is None:
-            code, reason = KILLED, "killed"
+            code = KILLED
         else:
             from vnhost.cli import exit_code
             failure = runner.machine.failure
@@ -158,12 +168,12 @@ def run_case(phase, fault, seed=21, **options):
             "reason": report["reason"] if report else "killed", "exit_code": code, "wnv": wnv}
 
 
-def run_killed_after_wnv(seed=21):
+@_with_state
+def run_killed_after_wnv(seed=21, *, state):
     """``kill -9`` once WNV is done, before the process has cleared its journal: the next command
     recognises the run as finished and leaves the calibration in place."""
     device = _open(seed)
     engine = device.port.sim
-    state = tempfile.mkdtemp()
     runner = Runner(device, Options(), os.path.join(state, "backups"), Inject(engine, "done", "kill"),
                     journal=Journal(state))
     try:
@@ -203,13 +213,13 @@ def _after_first_write(device, action):
     device.write_register = write
 
 
-def run_command(command, fault, seed=21):
+@_with_state
+def run_command(command, fault, seed=21, *, state):
     """One of COMMANDS with one of COMMAND_FAULTS mid-way (after its first write; a dry run, which
     writes nothing, as collection begins); classified like ``run_case``. The dry run is on firmware
     3.x (HSIMode off), where the output it listens to is fixed and can be judged."""
     device = _open(seed, motion_start=0, **({"profile": "fw3"} if command == "dry run" else {}))
     engine = device.port.sim
-    state = tempfile.mkdtemp()
     journal = Journal(state)
     backup_path = None
     if command == "restore":    # a device calibrated by hand since the backup: restore puts the backup back

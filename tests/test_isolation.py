@@ -26,3 +26,9 @@ def test_a_subprocess_keeps_its_journal_in_the_tests_home(isolated_home, real_st
     assert result.returncode == 0, result.stderr
     assert os.path.isdir(os.path.join(str(isolated_home), ".local", "share", "vnhost", "journal"))
     assert snapshot() == before, "vnhost record wrote into {}".format(watched)
+
+
+def test_temporary_folders_made_by_a_test_are_in_its_home(isolated_home):
+    import tempfile
+    made = tempfile.mkdtemp()
+    assert made.startswith(str(isolated_home) + os.sep)
