@@ -34,6 +34,7 @@ _NAME = re.compile(r"^(\d{8}T\d{6}(?:\.\d+)?Z)-(calibrate|check)\.json$")
 
 
 def default_state_dir():
+    """``$XDG_DATA_HOME/vnhost``, or ``~/.local/share/vnhost`` where XDG_DATA_HOME is not set."""
     base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
     return os.path.join(base, "vnhost")
 
@@ -100,7 +101,7 @@ def load(state_dir, serial=None):
     return sorted(out, key=lambda r: (str(r.get("serial_number")), r.get("time", "")))
 
 
-def _norm(v):
+def _length(v):
     return math.sqrt(sum(x * x for x in v)) if v is not None else None
 
 
@@ -115,7 +116,7 @@ def row(record):
         hard_iron = record.get("residual_hard_iron")
     return {"time": record.get("time"), "kind": kind, "status": record.get("status"),
             "serial_number": record.get("serial_number"), "hard_iron": hard_iron,
-            "hard_iron_mG": None if hard_iron is None else 1000.0 * _norm(hard_iron),
+            "hard_iron_mG": None if hard_iron is None else 1000.0 * _length(hard_iron),
             "norm_half_range_pct": verification.get("norm_half_range_pct"),
             "heading_error_bound_deg": verification.get("heading_error_bound_deg"),
             "path": record.get("path"), "flags": []}
@@ -128,14 +129,14 @@ def trend(records):
     for r in rows:
         if r["kind"] == "calibrate" and r["status"] == "passed":
             if last_cal is not None and r["hard_iron"] is not None and last_cal["hard_iron"] is not None:
-                moved = _norm([a - b for a, b in zip(r["hard_iron"], last_cal["hard_iron"])])
+                moved = _length([a - b for a, b in zip(r["hard_iron"], last_cal["hard_iron"])])
                 if moved > DRIFT_HARD_IRON_G:
                     r["flags"].append("hard iron moved {:.1f} mG since the previous calibration".format(1000 * moved))
             last_cal = r
         elif r["kind"] == "check":
             if r["status"] == "degraded":
                 r["flags"].append("degraded")
-            if r["hard_iron"] is not None and _norm(r["hard_iron"]) > DRIFT_HARD_IRON_G:
+            if r["hard_iron"] is not None and _length(r["hard_iron"]) > DRIFT_HARD_IRON_G:
                 r["flags"].append("residual hard iron {:.1f} mG".format(r["hard_iron_mG"]))
             bound, base = r["heading_error_bound_deg"], last_cal and last_cal["heading_error_bound_deg"]
             if bound is not None and base and bound > DRIFT_HEADING_FACTOR * base and bound > DRIFT_HEADING_FLOOR_DEG:
@@ -145,6 +146,7 @@ def trend(records):
 
 
 def by_serial(records):
+    """``records`` grouped by serial number (a dict of lists, in their order)."""
     groups = {}
     for r in records:
         groups.setdefault(str(r.get("serial_number") or UNKNOWN_SERIAL), []).append(r)

@@ -38,6 +38,7 @@ def under_journald(stream=None):
 
 
 def use_colour(stream=None):
+    """True when ``stream`` (stderr) is a terminal and neither NO_COLOR nor TERM=dumb says otherwise."""
     stream = stream or sys.stderr
     if "NO_COLOR" in os.environ or os.environ.get("TERM") == "dumb":
         return False
@@ -48,6 +49,8 @@ def use_colour(stream=None):
 
 
 class Formatter(logging.Formatter):
+    """One of the three looks of the module docstring: journald priorities, colour, or plain."""
+
     def __init__(self, journal=False, colour=False):
         super().__init__("%(message)s")
         self.journal, self.colour = journal, colour
