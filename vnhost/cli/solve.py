@@ -105,17 +105,18 @@ def verify(path, solution, max_norm_variation, as_json):
             result["norm_half_range_pct"], max_norm_variation))
 
 
-@exits(65, 66, 78, e65="the host fit of a recording is refused", e66="the file keeps too few samples to draw",
+@exits(65, 66, 78, e65="the file is not a recording (nothing in it is usable)", e66="the file keeps too few samples to draw",
        e78="bad configuration (matplotlib missing: pip install 'vnhost[plot]')")
 @click.command()
 @click.argument("path", metavar="FILE_OR_REPORT", type=click.Path(exists=True, dir_okay=False))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, writable=True), required=True,
               help="The PNG to write.")
 def plot(path, output):
-    """Draw AN012's figures 1-4 for a recording or a kept report (needs vnhost[plot]).
+    """Draw any recording or a kept report, with the fitted ellipsoid where there is one (needs vnhost[plot]).
 
-    The raw samples in 3-D with the fitted ellipsoid, the compensated samples on their sphere (the
-    same axes, the origin marked), the norm before and after with AN012's 1 % band, the coverage.
+    The raw samples in 3-D and in three projections, the norm against time with AN012's 1 % band, the
+    coverage; where there is a fit, the compensated samples on their sphere (same axes, origin marked)
+    and the norm after; where there is none (a planar drive), the reason, on the figure and on stderr.
     """
     from ..plot import draw
     draw(path, output)

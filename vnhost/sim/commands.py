@@ -4,7 +4,7 @@
 queues: here are the parsing of a line (``$VN<CMD>,...*<checksum>``), the handlers of RRG, WRG, WNV,
 RFS, RST, ASY, KMD and TAR, and the checks a write passes before it changes a register (field
 counts, numbers, the values each register accepts, the link's bandwidth). Error codes and values
-are the manual's (vn100-protocol.md, sections 2-5), from the simulator's own tables.
+are the VN-100 user manual's (commands, registers, error codes), from the simulator's own tables.
 """
 
 import copy

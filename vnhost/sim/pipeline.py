@@ -4,10 +4,10 @@
     after register 23 = C23 (raw - B23)
     output = C47 (after register 23 - B47) when HSIOutput says "use on-board", else after register 23
 
-(vn100-protocol.md, section 4, "The output pipeline"). Firmware 1.x's HSIOutput 0 sends the raw
-field. The on-board estimator is fed the field after register 23. The device's outputs, its
-estimator and the truth (``truth.py``, which measures the error that remains with the registers)
-all take the compensation from here, so they cannot disagree about it.
+as the user manual orders the compensation. Firmware 1.x's HSIOutput 0 sends the raw field. The
+on-board estimator is fed the field after register 23. The device's outputs, its estimator and
+the truth (``truth.py``, which measures the error that remains with the registers) all take the
+compensation from here, so they cannot disagree about it.
 """
 
 import numpy as np

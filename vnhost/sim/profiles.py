@@ -1,7 +1,7 @@
 """Firmware profiles of the simulated VN-100: what each generation reports and how it prints.
 
 ``fw1`` follows AN012 (firmware 1.1.140), ``fw2`` the user manual (2.x), ``fw3`` VectorNav's current
-SDK (3.x); see ``vn100-protocol.md``, section 5.
+SDK (3.x): register 44's numbers differ between them.
 """
 
 from dataclasses import dataclass

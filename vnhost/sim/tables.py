@@ -1,4 +1,4 @@
-"""The simulated VN-100's own register tables, written from the manual (vn100-protocol.md, sections 4-6).
+"""The simulated VN-100's own register tables, written from the VN-100 user manual.
 
 The client has its tables in ``vnhost.registers`` and ``vnhost.protocol``; the simulator does not
 import them: a wrong entry there would be copied here, and the simulator could then not catch it.

@@ -1,7 +1,7 @@
 """What the simulated VN-100 puts on the wire, and how it checks what it receives: checksums, framing,
 numbers, the layouts of the asynchronous lines and measurement registers, and binary packets.
 
-Computed here from the manual (vn100-protocol.md, sections 1 and 6), not borrowed from the client's
+Computed here from the VN-100 user manual (checksums, asynchronous and binary output), not borrowed from the client's
 ``vnhost.protocol`` and ``vnhost.binary``: a checksum or a layout the client got wrong would otherwise be agreed with by
 the simulator, and no test against it would fail. ``tests/test_sim_tables.py`` checks the two
 against each other and against the manual's verified strings.

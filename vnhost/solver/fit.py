@@ -8,7 +8,7 @@
 3. the model ladder: symmetric (9 parameters), diagonal (6), offsets only (3), each taken only if
    the information in the data supports every parameter: the dilution of a parameter is its
    standard deviation over what full-sphere data of the same size and noise would give (the
-   Cramer-Rao bound of calibration.md, section 2); MAX_DILUTION is the limit;
+   Cramer-Rao bound of the ellipsoid fit); MAX_DILUTION is the limit;
 4. with accelerometer data, the alignment with gravity (``align``), making C a full matrix (12);
 5. the gauge: det of the symmetric part of C is 1, so the compensated field keeps the data's own
    radius (geometric mean of the ellipsoid's axes), in the data's units;

@@ -4,7 +4,7 @@
   percent of the median norm;
 - with accelerometer data, the dip angle between the field and the vertical, and its spread: the
   norm cannot see a rotation error, the dip can;
-- the heading error bound those imply (calibration.md, section 3): a residual hard iron of e*R
+- the heading error bound those imply (first order in the residual): a residual hard iron of e*R
   makes a norm ripple of +-e and up to e / cos(dip) radians of heading error;
 - AN012's verdict: the norm varies by less than MAX_NORM_VARIATION_PCT (as a half-range).
 """
