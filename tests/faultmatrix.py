@@ -34,7 +34,7 @@ from vnhost.procedure.runner import Quiet, Runner, apply_solution, restore_backu
 from vnhost.record import record
 from vnhost.sim.truth import effective
 
-PHASES = ("backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply", "verify", "persist")
+PHASES = ("backup", "stream", "prepare", "reset", "collect", "stop", "solve", "apply", "verify", "persist")
 TIMED = ("noise_at", "reset_at", "silent_at", "close_at", "replug_at", "replug_lost")
 RATES = {"corrupt_rate": 0.05, "drop_rate": 0.2, "err_rate": 0.2, "delay_ms": 300.0}
 FAULTS = TIMED + tuple(RATES) + ("kill",)

@@ -238,6 +238,6 @@ def test_verification_ends_instead_of_listening_for_no_time():
     machine = Calibration(Options())
     machine._verify_start = 0.0
     with pytest.raises(Failure):                  # too few samples: it judged, it did not listen again
-        machine._verifying(VERIFY_SECONDS - 1e-9, samples=[])
-    action = machine._verifying(VERIFY_SECONDS - 0.5, samples=[])
+        machine._verifying(VERIFY_SECONDS - 1e-9, messages=[])
+    action = machine._verifying(VERIFY_SECONDS - 0.5, messages=[])
     assert isinstance(action, Listen) and action.seconds >= 0.1

@@ -130,7 +130,7 @@ class Interrupt(Quiet):
                 device.read_register = device.write_register = device.read_async = broken
 
 
-@pytest.mark.parametrize("phase", ["backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply",
+@pytest.mark.parametrize("phase", ["backup", "stream", "prepare", "reset", "collect", "stop", "solve", "apply",
                                    "verify", "persist"])
 @pytest.mark.parametrize("how", ["signal", "error"])
 def test_interruption_in_every_phase_leaves_the_output_as_it_was(phase, how):
@@ -194,7 +194,7 @@ def test_the_machine_stepped_by_hand_from_a_host_loop():
                 m = device.read_async(timeout=0.1)
                 if m:
                     got.append(m)
-            action = machine.step(now(), samples=got)
+            action = machine.step(now(), messages=got)
         elif isinstance(action, Prompt):
             action = machine.step(now(), answer=None)
     report = action.report
@@ -297,7 +297,7 @@ for _ in range(500):
         kwargs = {"reply": "backup.json"}
     elif isinstance(action, Listen):
         now += action.seconds
-        kwargs = {"samples": [AsyncMessage("YMR", {"mag": (0.3, 0.0, 0.4), "accel": (0.0, 0.0, -9.8),
+        kwargs = {"messages": [AsyncMessage("YMR", {"mag": (0.3, 0.0, 0.4), "accel": (0.0, 0.0, -9.8),
                                                    "gyro": (0.0, 0.0, 0.0)}, now - 0.1 * k) for k in range(10)]}
     elif isinstance(action, Prompt):
         kwargs = {"answer": None}
@@ -306,7 +306,7 @@ for _ in range(500):
     action = machine.step(now, **kwargs)
 assert isinstance(action, Done), action
 phases = {phase for phase, _ in machine.events}
-assert {"check", "collect", "solve", "rollback"} <= phases, phases
+assert {"stream", "collect", "solve", "rollback"} <= phases, phases
 print(action.report["reason"], "serial" in sys.modules)
 """
 

@@ -125,9 +125,9 @@ class Closing:
         self._verify_start = now
         return self._wait(Listen(1.0), self._verifying)
 
-    def _verifying(self, now, samples=None, **_):
+    def _verifying(self, now, messages=None, **_):
         """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
-        self._take(samples)
+        self._take(messages)
         elapsed = now - self._verify_start
         if elapsed < VERIFY_SECONDS - 0.05:   # (a last listen of a few ms would not move a virtual clock)
             if len(self.samples) >= 3:
@@ -144,8 +144,8 @@ class Closing:
         cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
         self.coverage = cov
 
-    def _verified(self, now, samples=None, **_):
-        self._take(samples)
+    def _verified(self, now, messages=None, **_):
+        self._take(messages)
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
         self.verification = v = self._verification(self._arrays())
@@ -193,8 +193,8 @@ class Closing:
                                           "nothing was written to flash", ProtocolError)
         return self._run([Persist()], self._persisted, now)
 
-    def _still(self, now, samples=None, **_):
-        rates = [np.linalg.norm(m.values["gyro"]) for m in samples or [] if "gyro" in m.values]
+    def _still(self, now, messages=None, **_):
+        rates = [np.linalg.norm(m.values["gyro"]) for m in messages or [] if "gyro" in m.values]
         if rates and max(rates) > STILL_RATE and now - self._still_since < STILL_WAIT_SECONDS:
             self.events.append(("persist", "hold still"))
             return self._wait(Listen(1.0), self._still)

@@ -7,7 +7,7 @@ reason code a report and an exit code are built from.
 
 - ``Read(cls)`` / ``Write(value, verify)`` / ``Persist()``: a register operation for the runner to
   carry out; step with ``reply=`` the value (or the exception it raised);
-- ``Listen(seconds)``: collect asynchronous messages for up to that long; step with ``samples=``;
+- ``Listen(seconds)``: collect asynchronous messages for up to that long; step with ``messages=``;
 - ``Prompt(key, text)``: ask the operator; step with ``answer=`` ("enter", "yes", "no" or None when
   nobody is there);
 - ``SaveBackup(data)``: write the backup file; step with ``reply=`` its path;
@@ -31,9 +31,9 @@ SaveBackup = namedtuple("SaveBackup", "data")
 Done = namedtuple("Done", "report")
 
 #: The phases, in order (rollback only after a failure), and the progress (percent) each starts at.
-PHASES = ("identify", "backup", "check", "prepare", "reset", "collect", "stop", "solve", "apply",
+PHASES = ("identify", "backup", "stream", "prepare", "reset", "collect", "stop", "solve", "apply",
           "verify", "persist", "rollback", "done")
-PROGRESS = {"identify": 1, "backup": 3, "check": 5, "prepare": 7, "reset": 9, "collect": 10, "stop": 60,
+PROGRESS = {"identify": 1, "backup": 3, "stream": 5, "prepare": 7, "reset": 9, "collect": 10, "stop": 60,
             "solve": 62, "apply": 70, "verify": 75, "persist": 95, "rollback": 0, "done": 100}
 
 #: What ``Options.source`` may be: which solution may be written.

@@ -16,7 +16,7 @@ MAX_HARD_IRON_G = 3.0
 MAX_SOFT_IRON_DEVIATION = 0.6  # |C - I| entries (det-1 gauge) beyond this are not a plausible soft iron
 
 # ---- collection: when the data say enough -------------------------------------------------------
-CHECK_SECONDS = 2.0           # stream check before anything is written
+STREAM_SECONDS = 2.0          # the output listened to before anything is written: does it carry a field?
 MIN_COLLECT_SECONDS = 8.0     # never judge coverage on less
 MIN_BINS_HOST = 6             # of AN012's 8 bins, before the host's prediction may end collection
 MIN_HOST_SECONDS = 16.0       # nor before this: over shorter runs the tilt errors that the gravity

@@ -118,8 +118,8 @@ class Calibration(Collecting, Closing, Transaction):
         if self.phase in ("identify", "backup") or not self.written:
             self._forget_collection()
             return self.start(now)
-        if self.phase == "check":
-            return self._check(now)
+        if self.phase == "stream":
+            return self._open_stream(now)
         self._forget_collection()
         self.events.append((self.phase, "device reset"))
         actions = [Write(self.saved[MagCompensation], True)] + self._stream_writes()
@@ -140,17 +140,17 @@ class Calibration(Collecting, Closing, Transaction):
     def _reply_handled(self, now, reply):
         """Error 12 while checking the stream: the link cannot carry the ASCII output beside the
         binary outputs, so those are paused (and restored after) and the check starts again."""
-        if isinstance(reply, DeviceError) and reply.code == 12 and self.phase == "check" and \
+        if isinstance(reply, DeviceError) and reply.code == 12 and self.phase == "stream" and \
                 not self.binary_paused and binary_pausable(self.saved):
             self.binary_paused = True
             self.notes.append("the binary outputs were paused during the run: the link could not carry the "
                               "ASCII output beside them (error 12); they are restored after")
             self._queue, self._in_run, self._after = [], False, None
-            return self._check(now)
+            return self._open_stream(now)
         return None
 
     def _backup_file_wanted(self):
         return not self.options.dry_run   # a dry run writes nothing, so it needs no backup file
 
     def _after_backup(self, now):
-        return self._check(now)
+        return self._open_stream(now)

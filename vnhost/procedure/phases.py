@@ -14,7 +14,7 @@ from ..registers import (AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutp
 from .collection import completeness, enough, quick_fit, still_advice
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
-from .limits import (CHECK_SECONDS, FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES)
+from .limits import (STREAM_SECONDS, FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES)
 from .streams import stream_writes
 
 from ..registers import DeviceInfo
@@ -39,8 +39,8 @@ class Collecting:
             self.stream_changed = tuple(type(a.value) for a in actions)
         return actions
 
-    def _check(self, now):
-        self._enter("check", now)
+    def _open_stream(self, now):
+        self._enter("stream", now)
         ador = self.saved[AsyncDataOutputType].ador
         actions = self._stream_writes()
         if actions and self.options.dry_run:
@@ -48,13 +48,13 @@ class Collecting:
                                        "(register 6 = {}); a dry run changes nothing".format(ador))
         if actions:
             self.written = True
-            return self._run(actions, lambda now, _r: self._wait(Listen(CHECK_SECONDS), self._checked), now)
-        return self._wait(Listen(CHECK_SECONDS), self._checked)
+            return self._run(actions, lambda now, _r: self._wait(Listen(STREAM_SECONDS), self._streamed), now)
+        return self._wait(Listen(STREAM_SECONDS), self._streamed)
 
-    def _checked(self, now, samples=None, **_):
-        mags = [m.values["mag"] for m in samples or [] if "mag" in m.values]
+    def _streamed(self, now, messages=None, **_):
+        mags = [m.values["mag"] for m in messages or [] if "mag" in m.values]
         if len(mags) < 3:
-            raise Failure("no_stream", "no asynchronous magnetometer output arrived in {:.0f} s".format(CHECK_SECONDS),
+            raise Failure("no_stream", "no asynchronous magnetometer output arrived in {:.0f} s".format(STREAM_SECONDS),
                           NoDeviceError)
         norms = np.linalg.norm(np.array(mags), axis=1)
         field = float(np.median(norms))  # as output: any compensation keeps it near Earth's
@@ -97,8 +97,8 @@ class Collecting:
         self.events.append(("collect", "rotate"))
         return self._wait(Listen(1.0), self._collected)
 
-    def _collected(self, now, samples=None, answer=None, **_):
-        self._take(samples)
+    def _collected(self, now, messages=None, answer=None, **_):
+        self._take(messages)
         elapsed = now - self._collect_start
         if now - self._last_fit >= FIT_EVERY_SECONDS and len(self.samples) >= MIN_FIT_SAMPLES:
             self._last_fit = now

@@ -287,7 +287,7 @@ class Runner:
             if self.ui.enter_pressed():
                 answer = "enter"
                 break
-        return {"samples": messages, "answer": answer}
+        return {"messages": messages, "answer": answer}
 
 
 def calibrate(device, options=None, backup_dir=None, ui=None, port=None, journal=None):

@@ -88,7 +88,7 @@ class Transaction:
         runner to step with the silence as an error (what a transaction that rides nothing out does)."""
         return None
 
-    def step(self, now, reply=None, samples=None, answer=None):
+    def step(self, now, reply=None, messages=None, answer=None):
         if self.phase == "done":
             return Done(self.report())
         if isinstance(reply, BaseException) and not isinstance(reply, VnhostError):
@@ -102,7 +102,7 @@ class Transaction:
             return self._next(now, reply)
         handler, self._after = self._after, None
         try:
-            return handler(now, reply=reply, samples=samples, answer=answer)
+            return handler(now, reply=reply, messages=messages, answer=answer)
         except Failure as failure:
             return self._fail(now, failure)
 
