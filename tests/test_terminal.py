@@ -51,6 +51,7 @@ def test_ctrl_c_at_the_first_prompt_exits_130_at_once(tmp_path):
     assert code == 130, text[-2000:]
     assert took < 2.0, took
     assert same_output(output_of(before), output_of(after))
+    assert "Connected: VN-100" in text and re.search(r"Registers [0-9, ]+ and \d+ backed up to \S+", text), text[:2000]
     assert "status: aborted (interrupted)" in text
     assert re.search(r"device: (unchanged|restored)", text), text[-2000:]
     assert text.count("interrupted (SIGINT, Ctrl-C)") >= 1 and "interrupted by" not in text

@@ -115,7 +115,7 @@ class TerminalUI:
         if what == "phase backup" and machine.info:
             i = machine.info
             self._say("Connected: {} firmware {}, serial number {}.".format(i.model, i.firmware, i.serial_number))
-        elif what == "phase check" and machine.backup_path:
+        elif what == "phase stream" and machine.backup_path:
             ids = [str(cls.id) for cls in machine.saved]
             self._say("Registers {} and {} backed up to {}.".format(", ".join(ids[:-1]), ids[-1], machine.backup_path))
         elif what == "rotate":
