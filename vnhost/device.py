@@ -131,7 +131,7 @@ class Device:
                 self.transact("RRG", [1], retries=1)
                 return rate
             except NoResponseError as exc:
-                garbled = garbled or "garbled" in str(exc)
+                garbled = garbled or exc.garbled
             except DeviceError:
                 return rate  # something that speaks the protocol answered
         self._set_baud(first)
@@ -229,7 +229,8 @@ class Device:
             raise DeviceError(3, describe)
         if self.malformed > malformed_before and not heard:
             raise NoResponseError("no valid reply to {}: the device's output is garbled ({} malformed "
-                                  "lines; wrong baud rate?)".format(describe, self.malformed - malformed_before))
+                                  "lines; wrong baud rate?)".format(describe, self.malformed - malformed_before),
+                                  garbled=True)
         raise NoResponseError("no reply to {} after {} attempt(s) of {:.2f} s".format(describe, sent, timeout))
 
     # ---- reading the stream --------------------------------------------------------------------

@@ -29,7 +29,15 @@ class NoDeviceError(VnhostError):
 
 
 class NoResponseError(NoDeviceError):
-    """A request went unanswered within its deadline, retries included."""
+    """A request went unanswered within its deadline, retries included. ``garbled``: bytes arrived
+    but none parsed (a wrong baud rate, most often)."""
+
+    def __init__(self, message, garbled=False):
+        super().__init__(message)
+        self.garbled = garbled
+
+    def __reduce__(self):
+        return type(self), (str(self), self.garbled)
 
 
 class ProtocolError(VnhostError):
