@@ -234,3 +234,18 @@ def test_the_pure_layers_do_not_load_pyserial_or_the_client():
             "from vnhost.registers import DeviceInfo; "
             "assert not {'serial', 'vnhost.device', 'vnhost.port'} & set(sys.modules), sys.modules.keys()")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+def test_baud_detection_tells_garbled_answers_from_silence(monkeypatch):
+    """Bytes that parse at no rate are a protocol error (a device that answers, at some rate or in some
+    form vnhost cannot read), silence at every rate is no device; decided by the error's kind, not its text."""
+    from vnhost.errors import NoResponseError, ProtocolError
+    with Device.open("vnsim://?speed=max", lock=False) as device:
+        monkeypatch.setattr(device, "_set_baud", lambda rate: None)
+        monkeypatch.setattr(device, "transact", lambda *a, **k: (_ for _ in ()).throw(
+            NoResponseError("no valid reply", garbled=True)))
+        with pytest.raises(ProtocolError, match="answers but nothing it sends parses"):
+            device.detect_baud()
+        monkeypatch.setattr(device, "transact", lambda *a, **k: (_ for _ in ()).throw(NoResponseError("no reply")))
+        with pytest.raises(NoResponseError, match="at any baud rate"):
+            device.detect_baud()
