@@ -63,6 +63,28 @@ def test_apply_whose_wnv_fails_puts_registers_23_and_44_back_exactly(tmp_path):
     assert os.listdir(str(tmp_path / "journal")) == [] and len(os.listdir(str(tmp_path / "b"))) == 1
 
 
+def test_apply_with_a_running_estimator_that_moves_47_before_a_failure_folds_it(tmp_path):
+    """The estimator (HSIMode as found: running) learns from the new register 23 at once; when the
+    command then fails, register 47 is no longer as backed up: the rollback reads it and folds the
+    backed-up 47 into 23, so that the output is as found."""
+    device = open_sim(motion_start=0, seed=6)
+    engine = device.serial.sim
+    device.clock.sleep(5.0)
+    device.read_register(47)
+    mapped = output_map(engine)
+    assert engine.regs[44][:2] == [1, 3]
+
+    def slow_failing_wnv():
+        device.clock.sleep(5.0)            # turning on with the new register 23: register 47 moves
+        raise NoResponseError("no reply to $VNWNV (simulated)")
+    device.write_settings = slow_failing_wnv
+    with pytest.raises(NoResponseError):
+        apply_solution(device, np.eye(3) * 1.01, [0.01, 0.02, 0.03], str(tmp_path / "b"), persist=True,
+                       journal=Journal(str(tmp_path)))
+    assert engine.regs[44][1] == 1                                      # folded: register 23 only
+    assert same_output(mapped, output_map(engine))
+
+
 def _solution(tmp_path):
     path = tmp_path / "fit.json"
     path.write_text(json.dumps({"C": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "B": [0.01, 0, 0], "units": "G"}))

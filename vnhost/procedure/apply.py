@@ -7,7 +7,7 @@ Unlike a calibration it rides no reset out: a device that fell silent fails the 
 leaves the output as found. Stepped by ``runner.Runner`` like the calibration machine.
 """
 
-from ..registers import HsiOutput, MagCalControl
+from ..registers import HsiMode, HsiOutput, MagCalControl
 from .contract import Persist, Write
 from .frames import register23
 from .report import solution_json
@@ -38,6 +38,7 @@ class Apply(Transaction):
         value = register23(*self.solution)
         control = self.saved[MagCalControl].replace(self.generation, output=HsiOutput.REGISTER_23)
         self.written = True
+        self.reg47_may_move = control.mode(self.generation) is HsiMode.RUN   # it learns from the new 23
         self.applied_values = (value, control)
         return self._run([Write(value, True), Write(control, True)], self._applied, now)
 

@@ -43,6 +43,7 @@ class Transaction:
         self.backup_path = None
         self.written = False          # anything written to the device yet
         self.reset_done = False       # the on-board estimator was reset (register 47 no longer as backed up)
+        self.reg47_may_move = False   # an estimator left running may have moved register 47: read it first
         self.applied = False
         self.applied_values = None    # (register 23, register 44) as applied, to compare before WNV
         self.persisted = False
@@ -192,7 +193,14 @@ class Transaction:
             return self._done(now)
         self._enter("rollback", now)
         self.applied = False
-        current47 = None if self.reset_done else self.saved.get(CalculatedMagCal)
+        if self.reg47_may_move and not self.reset_done and CalculatedMagCal in self.saved:
+            return self._wait(Read(CalculatedMagCal), self._rollback_read47)
+        return self._start_rollback(now, None if self.reset_done else self.saved.get(CalculatedMagCal))
+
+    def _rollback_read47(self, now, reply=None, **_):
+        return self._start_rollback(now, None if isinstance(reply, VnhostError) else reply)   # unknown: changed
+
+    def _start_rollback(self, now, current47):
         plan, note = restore_plan(self.saved, self.generation, current47)
         if note:
             self.notes.append(note)
