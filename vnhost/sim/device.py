@@ -87,7 +87,7 @@ class SimulatedVN100:
         self.motion = motion if motion is not None else make_motion(
             o["motion"], start, turn_rate=o["turn_rate"], hand_accel=o["hand_accel"], pauses=o["pauses"],
             seed=o["seed"])
-        self.truth = Truth(self.world)
+        self.truth = Truth(self.world, self.motion)
         self.estimator = OnboardEstimator(use_gravity=o["estimator"] == "gravity")
         fmt = o["number_format"]
         self.number_format = self.profile.number_format if fmt == "profile" else fmt

@@ -12,7 +12,8 @@ Hz), ``pauses`` holds the device still for PAUSE_SECONDS every that many seconds
 
 ``tumble`` covers the sphere; ``axes`` is AN012's complete revolution about each principal axis in
 turn; ``planar`` is a car (yaw, a few degrees of tilt); ``hemisphere`` never turns the device past
-its side; ``still`` sits on a table; ``file:PATH`` replays timestamped quaternions (``t x y z w``
+its side; ``still`` sits on a table; ``boat``, ``car`` and ``parked`` are vehicles
+(``vnhost.sim.vehicles``: any heading, turns both ways, tilts within a band); ``file:PATH`` replays timestamped quaternions (``t x y z w``
 per line, scalar last as the VN-100 prints it; ``#`` starts a comment).
 """
 
@@ -23,7 +24,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..geometry import matrix_from_quaternion, matrix_from_ypr, quaternion_from_matrix, rotation_vector
 
-NAMES = ("tumble", "axes", "planar", "hemisphere", "still")
+NAMES = ("tumble", "axes", "planar", "hemisphere", "still", "boat", "car", "parked")
 RAMP_SECONDS = 1.0
 PAUSE_SECONDS = 1.5               # a still moment, with ``pauses``
 PAUSE_HAND = 0.1                  # the hand's acceleration while holding still, as a fraction
@@ -191,7 +192,9 @@ class FromFile(Motion):
 def make_motion(name, start=None, **variants):
     """A motion by name (``tumble``, ..., ``file:PATH``); ``start`` None means at the estimator reset;
     ``variants``: ``turn_rate``, ``hand_accel``, ``pauses``, ``seed`` (see the module docstring)."""
-    classes = {"tumble": Tumble, "axes": Axes, "planar": Planar, "hemisphere": Hemisphere, "still": Still}
+    from .vehicles import VEHICLES
+    classes = dict({"tumble": Tumble, "axes": Axes, "planar": Planar, "hemisphere": Hemisphere, "still": Still},
+                   **VEHICLES)
     if name.startswith("file:"):
         return FromFile(name[5:], start, **variants)
     if name not in classes:

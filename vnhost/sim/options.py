@@ -54,10 +54,10 @@ def _fraction(text):
 def _motion(text):
     if text.startswith("file:") and len(text) > 5:
         return text
-    return _choice("tumble", "axes", "planar", "hemisphere", "still")(text)
+    return _choice(*_motion.choices[:-1])(text)
 
 
-_motion.choices = ("tumble", "axes", "planar", "hemisphere", "still", "file:PATH")
+_motion.choices = ("tumble", "axes", "planar", "hemisphere", "still", "boat", "car", "parked", "file:PATH")
 
 
 #: motion_start=auto: a device nobody told to turn (no estimator reset) is picked up this long after

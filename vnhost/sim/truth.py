@@ -9,6 +9,7 @@ compensated norm. ``effective`` turns a register 23/44/47 state into that one co
 import numpy as np
 
 from ..geometry import attitude_grid, compose, headings
+from . import envelope_truth
 
 def _grid():
     """The attitudes errors are measured over (rotations, tilts, yaws), made on first use."""
@@ -30,8 +31,9 @@ def effective(reg23, reg44, reg47, generation):
 class Truth:
     """The true state of a ``World``: parameters, and errors of any compensation."""
 
-    def __init__(self, world):
+    def __init__(self, world, motion=None):
         self.world = world
+        self.motion = motion          # a vehicle's: its envelope is judged too (``envelope_truth``)
 
     @property
     def true_solution(self):
@@ -71,5 +73,6 @@ class Truth:
             "effective": {"C": C_eff.tolist(), "B": B_eff.tolist()},
         })
         out.update(self.errors(C_eff, B_eff))
+        out.update(envelope_truth.report(self.world, self.motion, C_eff, B_eff))
         return out
 

@@ -316,9 +316,10 @@ def predicted_heading_error(names, cov, W, R0, dip_deg):
     return PREDICTION_SIGMAS * float(np.max(heading_sigma_deg(names, cov, W, R0, dip_deg)))
 
 
-def heading_sigma_deg(names, cov, W, R0, dip_deg):
-    """The heading error's standard deviation (degrees) at each attitude of ``geometry.attitude_grid``."""
-    rotations, tilts, _ = attitude_grid()
+def heading_sigma_deg(names, cov, W, R0, dip_deg, grid=None):
+    """The heading error's standard deviation (degrees) at each attitude of ``geometry.attitude_grid``
+    (or of ``grid``, the same triple: a vehicle's envelope)."""
+    rotations, tilts, _ = attitude_grid() if grid is None else grid
     I = math.radians(dip_deg)
     f = np.array([math.cos(I), 0.0, math.sin(I)])
     m = R0 * np.einsum("aji,j->ai", rotations, f)          # the compensated field at each attitude

@@ -1,0 +1,40 @@
+"""The simulator's truth over a vehicle's envelope: the true heading error at the attitudes it takes.
+
+A calibration from a vehicle's motion claims to hold over an envelope (every heading, roll and pitch
+within the ranges seen); the whole sphere's worst case says nothing of it. ``envelope_errors``
+measures a compensation, noise-free, over an envelope's attitudes (a finer grid than the one the
+prediction uses); ``report`` adds that, for the motion's own envelope, to the truth report.
+"""
+
+import numpy as np
+
+from ..geometry import headings
+
+
+def envelope_errors(world, C, B, envelope):
+    """Worst and RMS heading error (degrees) of m_out = C (m_raw - B) over ``envelope``'s attitudes
+    (a ``solver.envelope.Envelope``), tilt-compensated with the true roll and pitch."""
+    rotations, tilts, yaws = envelope.grid(fine=True)
+    body = np.einsum("nji,j->ni", rotations, world.field_ned)
+    compensated = (body @ world.soft_iron.T + world.hard_iron - np.asarray(B, float)) @ np.asarray(C, float).T
+    wrapped = np.angle(np.exp(1j * (headings(compensated, tilts) - yaws)))
+    degrees = np.degrees(np.abs(wrapped))
+    return {"heading_error_worst_deg": float(degrees.max()), "heading_error_rms_deg": float(np.sqrt(np.mean(degrees ** 2))),
+            "envelope": envelope.to_json()}
+
+
+def motion_envelope(motion):
+    """The Envelope a vehicle's motion script takes (its tones' amplitudes), or None for other motions."""
+    from ..solver.envelope import Envelope
+    from .vehicles import Vehicle
+    if not isinstance(motion, Vehicle):
+        return None
+    roll = sum(abs(a) for a, _, _ in motion.ROLL)
+    pitch = sum(abs(a) for a, _, _ in motion.PITCH)
+    return Envelope(max(float(np.degrees(roll)), 1.0), max(float(np.degrees(pitch)), 1.0))
+
+
+def report(world, motion, C, B):
+    """{"over_envelope": ...} for the truth report: the errors over a vehicle's envelope (empty otherwise)."""
+    envelope = None if motion is None else motion_envelope(motion)
+    return {} if envelope is None else {"over_envelope": envelope_errors(world, C, B, envelope)}

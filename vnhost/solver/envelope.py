@@ -1,0 +1,211 @@
+"""The envelope fit: hard and soft iron from a vehicle's turns, valid over the attitudes it takes.
+
+A vehicle turns through every heading but tilts only within a band, so its magnetometer sees the
+field from a ring of directions, not the sphere: the norm alone cannot tell the field's vertical
+part from the hard and soft iron along the vertical. With the vertical known (``vertical.py``, gyro
+and accelerometer) and the local field as a reference (``vnhost.reference``: strength F and dip I),
+each sample gives two equations, not one: the norm ``|C (m - B)| = F`` and the vertical component
+``down . C (m - B) = F sin I``.
+
+The model is the full one, m_comp = C (m - B) with C any matrix near identity: the offsets B and
+the nine entries of C. Where the field's vertical part hardly changes (small tilts), C's column
+along the vertical and B do the same thing: such a column is what the data leave to the prior, and
+B is fitted. Which of the twelve the data support is decided by the full fit's own
+information test (``fit.MAX_DILUTION``): a parameter's standard deviation over what full-sphere data
+of the same size and noise (and the same two equations) would give. The worst-supported parameter
+is kept from the prior (register 23 as found) until every one left is supported; those estimated
+absorb what the kept ones leave, so a combination the data do see (an offset along the vertical
+traded against a scale) is still fitted. Every parameter is reported with its dilution and why it
+was estimated or kept.
+
+The heading error the solution is predicted to leave is computed over the envelope's attitudes
+(any heading, roll and pitch within the ranges seen), from the estimated parameters' covariance
+and, propagated through the fit, the plausible error of those kept and of the reference itself.
+Headings at attitudes outside the envelope are not covered. The vertical's error is correlated over
+``correlation_seconds``: each sample's share of it is counted once per correlation time.
+"""
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import NotEnoughDataError, RejectedError
+from ..geometry import matrix_from_ypr
+from .fit import MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
+from . import envelope_model as model
+from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
+
+#: the parameters of ``fit.heading_sigma_deg`` the prediction is expressed in (the fit's own: ``envelope_model``)
+HEADING_PARAMETERS = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_zz", "C_xy", "C_xz", "C_yz", "rot_x", "rot_y", "rot_z")
+NUISANCE = ("strength", "dip")
+MIN_SAMPLES = 60
+MIN_GYRO_TURN_DEG = 90.0         # the gyro is judged against the field's turn once it has turned this far
+ENVELOPE_PERCENTILE = 0.5        # the roll and pitch ranges seen: between these percentiles (and 100 - it)
+MIN_HALF_RANGE_DEG = 1.0         # an envelope never narrower than this (the grid's roll and pitch)
+NOT_COVERED = ("headings at roll or pitch outside this envelope are not covered: the calibration is "
+               "valid over the attitudes the vehicle took while it was calibrated")
+
+
+@dataclass(frozen=True)
+class Envelope:
+    roll_deg: float              # half-range of roll seen, about its centre
+    pitch_deg: float
+    roll_centre_deg: float = 0.0
+    pitch_centre_deg: float = 0.0
+
+    def grid(self, fine=False):
+        return envelope_grid(self.roll_deg, self.pitch_deg, self.roll_centre_deg, self.pitch_centre_deg,
+                             10.0 if fine else 30.0, 5 if fine else 2)
+
+    def max_tilt_deg(self):
+        return math.hypot(abs(self.roll_centre_deg) + self.roll_deg, abs(self.pitch_centre_deg) + self.pitch_deg)
+
+    def to_json(self):
+        return {"roll_deg": round(self.roll_deg, 2), "pitch_deg": round(self.pitch_deg, 2),
+                "roll_centre_deg": round(self.roll_centre_deg, 2), "pitch_centre_deg": round(self.pitch_centre_deg, 2),
+                "headings": "all", "note": NOT_COVERED}
+
+
+@functools.lru_cache(maxsize=32)
+def envelope_grid(roll_deg, pitch_deg, roll_centre_deg=0.0, pitch_centre_deg=0.0, yaw_step=30.0, steps=2):
+    """Attitudes (rotations, tilts, yaws) as ``geometry.attitude_grid`` gives them, over an envelope:
+    every heading in ``yaw_step`` degrees, roll and pitch at 2 ``steps`` + 1 values across their ranges."""
+    rotations, tilts, yaws = [], [], []
+    rolls = np.radians(roll_centre_deg + np.linspace(-roll_deg, roll_deg, 2 * steps + 1))
+    pitches = np.radians(pitch_centre_deg + np.linspace(-pitch_deg, pitch_deg, 2 * steps + 1))
+    for yaw in np.radians(np.arange(0.0, 360.0, yaw_step)):
+        for pitch in pitches:
+            for roll in rolls:
+                rotations.append(matrix_from_ypr(yaw, pitch, roll))
+                tilts.append(matrix_from_ypr(0.0, pitch, roll))
+                yaws.append(yaw)
+    return np.array(rotations), np.array(tilts), np.array(yaws)
+
+
+def envelope_seen(down):
+    """The Envelope of the vertical directions ``down`` (N x 3, sensor frame): roll and pitch ranges."""
+    down = np.asarray(down, float)
+    roll = np.degrees(np.arctan2(down[:, 1], down[:, 2]))
+    pitch = np.degrees(np.arcsin(np.clip(-down[:, 0], -1.0, 1.0)))
+    out = []
+    for angle in (roll, pitch):
+        lo, hi = np.percentile(angle, [ENVELOPE_PERCENTILE, 100.0 - ENVELOPE_PERCENTILE])
+        out.append((max((hi - lo) / 2.0, MIN_HALF_RANGE_DEG), (hi + lo) / 2.0))
+    return Envelope(float(out[0][0]), float(out[1][0]), float(out[0][1]), float(out[1][1]))
+
+
+@dataclass
+class EnvelopeSolution:
+    C: np.ndarray
+    B: np.ndarray
+    envelope: Envelope
+    covariance: np.ndarray               # 12 x 12 of HEADING_PARAMETERS: estimated and kept, reference included
+    parameters: dict                     # name -> {"estimated", "dilution", "reason"}
+    predicted_heading_error_deg: float   # PREDICTION_SIGMAS sigma, worst attitude of the envelope
+    heading_sigma_deg: np.ndarray        # 1 sigma per attitude of envelope.grid()
+    noise: float
+    samples_used: int
+    dip_deg: float
+    strength: float
+    notes: list = field(default_factory=list)
+
+    @property
+    def complete(self):
+        """Every parameter supported by the data (nothing held towards the prior)."""
+        return all(p["estimated"] for p in self.parameters.values())
+
+    def rotation_cov(self):
+        return self.covariance[9:, 9:]
+
+    def to_json(self):
+        return {"C": self.C.tolist(), "B": self.B.tolist(), "envelope": self.envelope.to_json(),
+                "parameters": self.parameters, "predicted_heading_error_deg": self.predicted_heading_error_deg,
+                "noise": self.noise, "samples_used": self.samples_used, "notes": self.notes}
+
+
+def gyro_agrees(samples, centre):
+    """Whether the gyro's turn about the vertical is the turn the field shows (None: no gyro, or too
+    little turning to judge). A vehicle's vertical hardly turns, so ``vertical.check_gyro`` cannot
+    judge its gyro; its heading turns, and the field turns the other way about the vertical."""
+    if samples.gyro is None or samples.t is None or len(samples) < MIN_SAMPLES:
+        return None
+    down = -np.asarray(samples.accel, float)
+    down /= np.linalg.norm(down, axis=1)[:, None]
+    h = np.asarray(samples.mag, float) - centre
+    h -= np.sum(h * down, axis=1)[:, None] * down
+    axis = np.mean(down, axis=0)
+    e1 = np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    field_turn = np.diff(np.unwrap(np.arctan2(h @ e2, h @ e1)))
+    gyro_turn = np.sum(np.asarray(samples.gyro, float)[1:] * down[1:], axis=1) * np.diff(samples.t)
+    if np.sum(np.abs(gyro_turn)) < math.radians(MIN_GYRO_TURN_DEG):
+        return None
+    scale = -float(field_turn @ gyro_turn) / float(gyro_turn @ gyro_turn)   # the field's turn is the noisier
+    return abs(scale - 1.0) <= GYRO_SCALE_TOLERANCE
+
+
+def fit_envelope(samples, reference, prior=None, vert=None):
+    """The EnvelopeSolution for ``samples`` (a ``Samples`` with accelerometer, gyro and times) of a
+    vehicle's motion, given a ``reference.Reference``; ``prior`` (C, B) is what the data do not
+    support is kept from (register 23 as found; identity in its own output frame)."""
+    if samples.accel is None:
+        raise RejectedError("a vehicle's calibration needs the accelerometer (the vertical) beside the magnetometer")
+    if len(samples) < MIN_SAMPLES:
+        raise NotEnoughDataError("{} samples: at least {} are needed for a vehicle's calibration".format(
+            len(samples), MIN_SAMPLES))
+    C0, B0 = (np.eye(3), np.zeros(3)) if prior is None else (np.asarray(prior[0], float), np.asarray(prior[1], float))
+    _, B_seed = planar_offsets(samples, C0, B0)
+    if vert is None:
+        vert = find_vertical(samples, gyro_consistent=gyro_agrees(samples, B_seed))
+    trusted = vert.trusted & np.isfinite(vert.sigma)
+    if np.sum(trusted) < MIN_SAMPLES:
+        raise RejectedError("the vertical could not be tracked ({} trusted samples): a vehicle's calibration needs "
+                            "it".format(int(np.sum(trusted))))
+    F, dip = reference.strength_g, math.radians(reference.dip_deg)
+    dt = float(np.median(np.diff(samples.t))) if samples.t is not None and len(samples) > 2 else 0.025
+    Q = model.levelling(vert.down[trusted])
+    problem = model.Problem(np.asarray(samples.mag, float) @ Q.T, trusted, vert.down[trusted] @ Q.T,
+                            F * math.cos(dip) * vert.sigma[trusted], max(1.0, vert.correlation_seconds / max(dt, 1e-3)),
+                            F, dip)
+    Cq, Bq = Q @ C0 @ Q.T, Q @ B_seed
+    # the offset along the vertical from the vertical equation, which is linear in it (the norm has a
+    # second minimum with the vertical part of the field reversed)
+    along = np.linalg.solve(Cq, np.array([0.0, 0.0, 1.0]))
+    Bq = Bq + along * (float(np.mean(np.sum(((problem.X[trusted] - Bq) @ Cq.T) * problem.down, axis=1))) -
+                       F * math.sin(dip)) / float(np.mean(problem.down @ (Cq @ along)))
+    offsets_only = np.arange(len(model.NAMES)) >= 3
+    C, B, _ = model.solve(problem, Cq, Bq, offsets_only)
+    held = np.zeros(len(model.NAMES), bool)
+    for _ in range(3):   # once held, a parameter stays held: a degenerate pair is judged where it began
+        problem.renoise(C, B)
+        _, J = problem.jacobian(C, B)
+        H = J.T @ J
+        supported, judged = model.select(H, model.ideal_information(problem, C, len(problem.X), int(np.sum(trusted))),
+                                         held)
+        dilution = np.where(held, dilution, judged) if np.any(held) else judged   # as judged when first held
+        if np.array_equal(held, ~supported):
+            break
+        held = ~supported
+        C, B, _ = model.solve(problem, Cq, Bq + (Q @ (B0 - B_seed)) * held[:3], held)
+    cov = model.covariance(H, held, (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg)))
+    C_body, B_body = Q.T @ C @ Q, Q.T @ B
+    T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
+    cov = T @ cov @ T.T
+    envelope = envelope_seen(vert.down[trusted])
+    sigma = heading_sigma_deg(HEADING_PARAMETERS, cov, C_body, F, reference.dip_deg, grid=envelope.grid())
+    parameters = {}
+    for name, ok, d in zip(model.NAMES, supported, dilution):
+        words = "{:.1f}".format(d) if math.isfinite(d) else "inf"
+        parameters[name] = {"estimated": bool(ok), "dilution": float(d) if math.isfinite(d) else None, "reason": (
+            "supported by the data (dilution {}, at most {:g})".format(words, MAX_DILUTION) if ok else
+            "held towards register 23 as found: the data support it too little (dilution {}, more than {:g}); turns "
+            "at larger roll and pitch would show it".format(words, MAX_DILUTION))}
+    kept = [n for n in model.NAMES if not parameters[n]["estimated"]]
+    notes = ["held towards register 23 (a vehicle's motion supports them too little): " + ", ".join(kept)] if kept else []
+    return EnvelopeSolution(C=C_body, B=B_body, envelope=envelope, covariance=cov, parameters=parameters,
+                            predicted_heading_error_deg=PREDICTION_SIGMAS * float(np.max(sigma)),
+                            heading_sigma_deg=sigma, noise=problem.sigma_n, samples_used=int(len(samples)),
+                            dip_deg=reference.dip_deg, strength=F, notes=notes)
