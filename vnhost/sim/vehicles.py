@@ -11,7 +11,7 @@ below it (``LEVER_M``): what makes a vehicle's vertical harder to know than a ta
   tones each, so the pairs of roll and pitch fill the band), yaw swinging through +-200 deg over
   150 s (every heading, turns both ways, at up to 8 deg/s), 2 m/s;
 - ``car``: roll and pitch within +-5 deg (body roll in turns, road slopes), yaw through +-230 deg
-  over 90 s (up to 16 deg/s), 4 m/s;
+  over 90 s (up to 16 deg/s), 3 m/s;
 - ``parked``: a fixed attitude, a little off level.
 """
 
@@ -23,7 +23,7 @@ from ..geometry import matrix_from_ypr
 from .motion import Motion
 
 TWO_PI = 2.0 * math.pi
-LEVER_M = 1.5                 # the sensor this far above the boat's roll centre (metres)
+LEVER_M = 0.5                 # the sensor this far above the boat's roll centre (metres)
 
 
 def _tones(tau, tones):
@@ -65,15 +65,15 @@ class Boat(Vehicle):
     YAW = ((3.5, 150.0, 0.0),)
     ROLL = ((0.20, 7.0, 0.0), (0.06, 11.3, 1.0))           # at most 14.9 deg
     PITCH = ((0.09, 5.0, 0.5), (0.03, 8.1, 2.0))           # at most 6.9 deg
-    SPEED = 0.0
-    LEVER = 0.0
+    SPEED = 2.0
+    LEVER = LEVER_M
 
 
 class Car(Vehicle):
     YAW = ((4.0, 90.0, 0.0),)
     ROLL = ((0.06, 9.0, 0.0), (0.025, 3.7, 1.3))            # at most 4.9 deg
     PITCH = ((0.05, 13.0, 1.0), (0.035, 4.3, 0.2))          # at most 4.9 deg
-    SPEED = 0.0
+    SPEED = 3.0
     nominal_rate_dps = 12.0
 
 

@@ -35,12 +35,15 @@ from ..errors import NotEnoughDataError, RejectedError
 from ..geometry import matrix_from_ypr
 from .fit import MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
 from . import envelope_model as model
+from .data import Samples
 from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
 
 #: the parameters of ``fit.heading_sigma_deg`` the prediction is expressed in (the fit's own: ``envelope_model``)
 HEADING_PARAMETERS = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_zz", "C_xy", "C_xz", "C_yz", "rot_x", "rot_y", "rot_z")
 NUISANCE = ("strength", "dip")
 MIN_SAMPLES = 60
+LEAN_ROUNDS = 4                  # the lean of the vertical in turns: fitted and taken out this many times at most
+LEAN_TOLERANCE = 0.1             # m/s: ... or until it changes the velocity by less than this
 MIN_GYRO_TURN_DEG = 90.0         # the gyro is judged against the field's turn once it has turned this far
 ENVELOPE_PERCENTILE = 0.5        # the roll and pitch ranges seen: between these percentiles (and 100 - it)
 MIN_HALF_RANGE_DEG = 1.0         # an envelope never narrower than this (the grid's roll and pitch)
@@ -147,19 +150,20 @@ def gyro_agrees(samples, centre):
     return abs(scale - 1.0) <= GYRO_SCALE_TOLERANCE
 
 
-def fit_envelope(samples, reference, prior=None, vert=None):
-    """The EnvelopeSolution for ``samples`` (a ``Samples`` with accelerometer, gyro and times) of a
-    vehicle's motion, given a ``reference.Reference``; ``prior`` (C, B) is what the data do not
-    support is kept from (register 23 as found; identity in its own output frame)."""
-    if samples.accel is None:
-        raise RejectedError("a vehicle's calibration needs the accelerometer (the vertical) beside the magnetometer")
-    if len(samples) < MIN_SAMPLES:
-        raise NotEnoughDataError("{} samples: at least {} are needed for a vehicle's calibration".format(
-            len(samples), MIN_SAMPLES))
-    C0, B0 = (np.eye(3), np.zeros(3)) if prior is None else (np.asarray(prior[0], float), np.asarray(prior[1], float))
-    _, B_seed = planar_offsets(samples, C0, B0)
-    if vert is None:
-        vert = find_vertical(samples, gyro_consistent=gyro_agrees(samples, B_seed))
+def _without_lean(samples, velocity):
+    """The samples with the acceleration of turning at ``velocity`` (m/s, sensor frame) taken out of
+    the accelerometer: the specific force is a - g, and a = w x u with w the rate about the vertical."""
+    if not np.any(velocity):
+        return samples
+    accel = np.asarray(samples.accel, float)
+    down = -accel / np.linalg.norm(accel, axis=1)[:, None]
+    turn = np.sum(np.asarray(samples.gyro, float) * down, axis=1)[:, None] * down
+    return Samples(samples.mag, samples.t, accel - np.cross(turn, velocity), samples.gyro, samples.units)
+
+
+def _fit(samples, vert, reference, C0, B0, B_seed):
+    """One envelope fit with a given vertical: (C, B, H, held, supported, dilution, Q, trusted,
+    problem, velocity found in the sensor frame), C and B in the levelled frame Q."""
     trusted = vert.trusted & np.isfinite(vert.sigma)
     if np.sum(trusted) < MIN_SAMPLES:
         raise RejectedError("the vertical could not be tracked ({} trusted samples): a vehicle's calibration needs "
@@ -167,9 +171,12 @@ def fit_envelope(samples, reference, prior=None, vert=None):
     F, dip = reference.strength_g, math.radians(reference.dip_deg)
     dt = float(np.median(np.diff(samples.t))) if samples.t is not None and len(samples) > 2 else 0.025
     Q = model.levelling(vert.down[trusted])
-    problem = model.Problem(np.asarray(samples.mag, float) @ Q.T, trusted, vert.down[trusted] @ Q.T,
-                            F * math.cos(dip) * vert.sigma[trusted], max(1.0, vert.correlation_seconds / max(dt, 1e-3)),
-                            F, dip)
+    down = vert.down[trusted] @ Q.T
+    turn = None
+    if samples.gyro is not None:   # the rate about the vertical, for the lean of the vertical in turns
+        turn = np.sum(np.asarray(samples.gyro, float)[trusted] @ Q.T * down, axis=1)[:, None] * down
+    problem = model.Problem(np.asarray(samples.mag, float) @ Q.T, trusted, down, F * math.cos(dip) * vert.sigma[trusted],
+                            max(1.0, vert.correlation_seconds / max(dt, 1e-3)), F, dip, turn)
     Cq, Bq = Q @ C0 @ Q.T, Q @ B_seed
     # the offset along the vertical from the vertical equation, which is linear in it (the norm has a
     # second minimum with the vertical part of the field reversed)
@@ -182,7 +189,7 @@ def fit_envelope(samples, reference, prior=None, vert=None):
     for _ in range(3):   # once held, a parameter stays held: a degenerate pair is judged where it began
         problem.renoise(C, B)
         _, J = problem.jacobian(C, B)
-        H = J.T @ J
+        H = model.marginal(J.T @ J)
         supported, judged = model.select(H, model.ideal_information(problem, C, len(problem.X), int(np.sum(trusted))),
                                          held)
         dilution = np.where(held, dilution, judged) if np.any(held) else judged   # as judged when first held
@@ -190,11 +197,39 @@ def fit_envelope(samples, reference, prior=None, vert=None):
             break
         held = ~supported
         C, B, _ = model.solve(problem, Cq, Bq + (Q @ (B0 - B_seed)) * held[:3], held)
+    return C, B, H, held, supported, dilution, Q, trusted, problem, Q.T @ problem.u
+
+
+def fit_envelope(samples, reference, prior=None, vert=None):
+    """The EnvelopeSolution for ``samples`` (a ``Samples`` with accelerometer, gyro and times) of a
+    vehicle's motion, given a ``reference.Reference``; ``prior`` (C, B) is what the data do not
+    support is kept from (register 23 as found; identity in its own output frame).
+
+    The lean of the vertical in turns (``envelope_model``: a = w x u) is fitted in the vertical
+    equation, then taken out of the accelerometer itself and the vertical found again, a few times:
+    the gyro's blend with the accelerometer passes only part of the lean, so one fit sees part of it."""
+    if samples.accel is None:
+        raise RejectedError("a vehicle's calibration needs the accelerometer (the vertical) beside the magnetometer")
+    if len(samples) < MIN_SAMPLES:
+        raise NotEnoughDataError("{} samples: at least {} are needed for a vehicle's calibration".format(
+            len(samples), MIN_SAMPLES))
+    C0, B0 = (np.eye(3), np.zeros(3)) if prior is None else (np.asarray(prior[0], float), np.asarray(prior[1], float))
+    _, B_seed = planar_offsets(samples, C0, B0)
+    consistent = gyro_agrees(samples, B_seed)
+    velocity = np.zeros(3)
+    for _ in range(LEAN_ROUNDS if vert is None and samples.gyro is not None else 1):
+        used = vert if vert is not None else find_vertical(_without_lean(samples, velocity), gyro_consistent=consistent)
+        fitted = _fit(samples, used, reference, C0, B0, B_seed)
+        velocity = velocity + fitted[-1]
+        if np.linalg.norm(fitted[-1]) < LEAN_TOLERANCE:
+            break
+    C, B, H, held, supported, dilution, Q, trusted, problem, _ = fitted
+    F = reference.strength_g
     cov = model.covariance(H, held, (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg)))
     C_body, B_body = Q.T @ C @ Q, Q.T @ B
     T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
     cov = T @ cov @ T.T
-    envelope = envelope_seen(vert.down[trusted])
+    envelope = envelope_seen(problem.down @ Q)
     sigma = heading_sigma_deg(HEADING_PARAMETERS, cov, C_body, F, reference.dip_deg, grid=envelope.grid())
     parameters = {}
     for name, ok, d in zip(model.NAMES, supported, dilution):

@@ -14,8 +14,13 @@ its z axis (``levelling``): there the parameters mean what a vehicle's motion ca
 
 The residuals, weighted: ``|C (m - B)| - F`` for every sample (the magnetometer's noise) and
 ``down . C (m - B) - F sin I`` for those with a trusted vertical (the noise, and the tilt error
-counted once per correlation time). Two nuisance columns follow the twelve: the reference's strength
-and dip, whose own errors are propagated, not fitted. Parameters the information test does not
+counted once per correlation time). A vehicle in a turn accelerates towards the turn's centre, and
+over a turn the accelerometer's vertical leans with it: ``a = w x u``, w the turn rate about the
+vertical and u the velocity in the sensor frame (constant: a vehicle goes where it points). Three
+columns ``u_x``, ``u_y``, ``u_z`` (m/s) take that out of the vertical equation; they are fitted with
+the rest, and turns both ways tell them from the calibration (their sign follows the turn's). Two
+nuisance columns follow: the reference's strength and dip, whose own errors are propagated, not
+fitted. Parameters the information test does not
 support are held towards the prior (register 23 as found) by their plausible range
 (``PRIOR_SIGMA``); the others are free.
 """
@@ -29,6 +34,9 @@ from ..geometry import attitude_grid
 from .fit import MAX_DILUTION
 
 NAMES = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_xy", "rot_z", "C_xz", "C_yz", "C_zz", "C_zx", "C_zy")
+MOTION = ("u_x", "u_y", "u_z")    # the velocity, m/s, in the levelled frame
+GRAVITY = 9.80665
+VELOCITY_RANGE = 30.0             # m/s: how fast a vehicle may go, as a (loose) prior on u
 #: the plausible error of a parameter the data do not support (1 sigma): the plausible hard and soft
 #: iron, and a magnetometer mounted up to a few degrees rotated
 PRIOR_SIGMA = np.array([0.1, 0.1, 0.1, 0.1, 0.1, 0.06, math.radians(2.0), 0.06, 0.06, 0.1, 0.06, 0.06])
@@ -68,9 +76,11 @@ def direction(name, C):
 class Problem:
     """The weighted residuals and their Jacobian (NAMES, then strength and dip) at (C, B)."""
 
-    def __init__(self, X, trusted, down, tilt, per_look, F, dip):
+    def __init__(self, X, trusted, down, tilt, per_look, F, dip, turn=None):
         self.X, self.trusted, self.down, self.F, self.dip = X, trusted, down, F, dip
         self.tilt, self.per_look = tilt, per_look
+        self.turn = np.zeros_like(down) if turn is None else turn   # the turn rate about the vertical (rad/s), trusted rows
+        self.u = np.zeros(3)
         self.renoise(None, None)
 
     def renoise(self, C, B, noise=None):
@@ -86,32 +96,38 @@ class Problem:
         n = np.linalg.norm(Z, axis=1)
         U = Z / n[:, None]
         Zv, sI, cI = Z[self.trusted], math.sin(self.dip), math.cos(self.dip)
-        r = np.concatenate([(n - self.F) / self.sigma_n, (np.sum(Zv * self.down, axis=1) - self.F * sI) / self.sigma_v])
+        lean = np.cross(Zv - np.sum(Zv * self.down, axis=1)[:, None] * self.down, self.turn) / GRAVITY
+        r = np.concatenate([(n - self.F) / self.sigma_n,
+                            (np.sum(Zv * self.down, axis=1) + lean @ self.u - self.F * sI) / self.sigma_v])
         columns = []
         for name in NAMES:
             dB, dC = direction(name, C)
             dz = Y @ dC.T - C @ dB
             columns.append(np.concatenate([np.sum(U * dz, axis=1) / self.sigma_n,
                                            np.sum(self.down * dz[self.trusted], axis=1) / self.sigma_v]))
+        for k in range(3):
+            columns.append(np.concatenate([np.zeros(len(n)), lean[:, k] / self.sigma_v]))
         ones = np.ones(len(Zv))
         columns.append(np.concatenate([-np.ones(len(n)) / self.sigma_n, -sI * ones / self.sigma_v]))
         columns.append(np.concatenate([np.zeros(len(n)), -self.F * cI * ones / self.sigma_v]))
         return r, np.column_stack(columns)
 
 
-def _step(C, B, p, delta):
+def _step(problem, C, B, p, delta):
     for name, d in zip(NAMES, delta):
         dB, dC = direction(name, C)
         C, B = C + d * dC, B + d * dB
+    problem.u = p[len(NAMES):] + delta[len(NAMES):]
     return C, B, p + delta
 
 
 def solve(problem, C, B, held):
     """Levenberg-Marquardt from (C, B) = the prior; the parameters ``held`` (a boolean mask) are
-    pulled towards the prior by PRIOR_SIGMA, the others by LOOSE times that. Returns (C, B, p: the change from the prior)."""
-    k = len(NAMES)
-    weight = np.where(held, 1.0, 1.0 / LOOSE) / PRIOR_SIGMA
-    p = np.zeros(k)
+    pulled towards the prior by PRIOR_SIGMA, the others by LOOSE times that; the velocity is fitted too
+    (``problem.u``). Returns (C, B, p: the change from the prior)."""
+    k = len(NAMES) + len(MOTION)
+    weight = np.concatenate([np.where(held, 1.0, 1.0 / LOOSE) / PRIOR_SIGMA, np.full(3, 1.0 / VELOCITY_RANGE)])
+    p = np.concatenate([np.zeros(len(NAMES)), problem.u])
     def cost_of(r, p):
         return float(r @ r) + float(np.sum((weight * p) ** 2))
     r, J = problem.jacobian(C, B)
@@ -120,9 +136,11 @@ def solve(problem, C, B, held):
         A = J[:, :k].T @ J[:, :k] + np.diag(weight ** 2)
         g = J[:, :k].T @ r + weight ** 2 * p
         delta = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
-        C2, B2, p2 = _step(C, B, p, delta)
+        C2, B2, p2 = _step(problem, C, B, p, delta)
         r2, J2 = problem.jacobian(C2, B2)
         cost2 = cost_of(r2, p2)
+        if not cost2 < cost:
+            problem.u = p[len(NAMES):]
         if cost2 < cost:
             done = cost - cost2 < 1e-10 * cost
             C, B, p, r, J, cost, lam = C2, B2, p2, r2, J2, cost2, lam / 10
@@ -132,7 +150,18 @@ def solve(problem, C, B, held):
             lam *= 10
             if lam > 1e8:
                 break
-    return C, B, p
+    problem.u = p[len(NAMES):]
+    return C, B, p[:len(NAMES)]
+
+
+def marginal(H):
+    """The information on the twelve and the two nuisance columns with the velocity fitted beside
+    them (its columns taken out by the Schur complement; VELOCITY_RANGE as its prior)."""
+    k, m = len(NAMES), len(MOTION)
+    keep = np.r_[0:k, k + m:H.shape[0]]
+    Hmm = H[k:k + m, k:k + m] + np.eye(m) / VELOCITY_RANGE ** 2
+    Hkm = H[np.ix_(keep, np.arange(k, k + m))]
+    return H[np.ix_(keep, keep)] - Hkm @ np.linalg.solve(Hmm, Hkm.T)
 
 
 def ideal_information(problem, C, rows_n, rows_v):
@@ -147,7 +176,7 @@ def ideal_information(problem, C, rows_n, rows_v):
     ideal.renoise(None, None, problem.sigma_n)
     _, J = ideal.jacobian(C, np.zeros(3))
     weights = np.concatenate([np.full(a, rows_n / a), np.full(a, rows_v / a)])
-    return (J * weights[:, None]).T @ J
+    return marginal((J * weights[:, None]).T @ J)
 
 
 def _inverse(H):
