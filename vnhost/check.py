@@ -34,7 +34,7 @@ COMPENSATED_ASYNC_TYPES = {8, 10, 13, 14}  # QMR, MAG, MAR, YMR: "mag" as compen
 POLL_INTERVAL = 0.02         # seconds between reads of register 20 when polling
 
 
-def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5):
+def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5, gyro_consistent=None):
     """The check's verdict and figures for ``samples`` of the compensated output (a dict)."""
     from .solver.coverage import coverage
     from .solver.ellipsoid import sphere_seed
@@ -50,7 +50,7 @@ def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5):
             "over {} samples (at least {:.0f} deg and {} samples are needed); turn or drive the device "
             "during the check".format(out["sweep_deg"], len(X), MIN_SWEEP_DEG, MIN_SAMPLES)))
         return out
-    m = verify(samples, max_norm_variation=max_norm_variation)
+    m = verify(samples, max_norm_variation=max_norm_variation, gyro_consistent=gyro_consistent)
     out["verification"] = {k: m[k] for k in ("norm_std_pct", "norm_half_range_pct", "dip_deg", "dip_spread_deg",
                                              "heading_error_bound_deg")}
     cov = coverage(X, np.zeros(3))
@@ -116,14 +116,19 @@ def _poll(device, seconds, progress):
                    units="G")
 
 
-def check(device, seconds=60.0, max_norm_variation=1.0, max_dip_spread=0.5, progress=None, with_samples=False):
+def check(device, seconds=60.0, max_norm_variation=1.0, max_dip_spread=0.5, progress=None, with_samples=False,
+          reference=None):
     """Run the health check on an open device; returns the report (a dict), and with
-    ``with_samples`` the samples too. Changes nothing."""
+    ``with_samples`` the samples too. Changes nothing. On a vehicle (``procedure.vehicle``) the
+    heading bound is over the envelope its motion showed, and ``reference`` (the local field) is
+    what the dip is held against."""
+    from .procedure.vehicle import check_gyro, check_over_envelope
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
     samples, source = listen(device, seconds, progress)
-    out = judge(samples, max_norm_variation, max_dip_spread)
+    out = judge(samples, max_norm_variation, max_dip_spread, check_gyro(samples))
+    out.update(check_over_envelope(samples, out["verification"], reference))
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
                seconds=float(seconds), source=source, registers=registers)
     if out["verification"] and out["residual_hard_iron"] is not None:

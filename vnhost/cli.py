@@ -27,6 +27,7 @@ import click
 
 from . import __version__
 from .clihelp import MAX_SECONDS, PORT_CODES, Number, env_hint, exits, from_env, number_option
+from .reference_options import reference_options
 from .errors import (ConfigError, Interrupted, NoDeviceError, NoResponseError, NotEnoughDataError,
                      PortBusyError, PortError, ProtocolError, RejectedError, VnhostError,
                      interrupted_text)
@@ -477,9 +478,10 @@ def verify(path, solution, max_norm_variation, as_json):
 @state_dir_option
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, writable=True), default=None,
               help="Also write the JSON report here.")
+@reference_options
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
               max_predicted, no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
-              report_path):
+              report_path, reference):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
     Backs up, resets the on-board estimator, collects while the device is turned, validates,
@@ -493,7 +495,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
                       max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
-                      confirm=interactive, max_predicted=max_predicted)
+                      confirm=interactive, max_predicted=max_predicted, reference=reference)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
     state_dir = _state_dir(state_dir)
     backup_dir = backup_dir or os.path.join(state_dir, "backups")
@@ -530,7 +532,8 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
               help="Degraded past this spread of the dip angle, degrees.")
 @click.option("--json", "as_json", is_flag=True, help="The report as JSON on stdout.")
 @state_dir_option
-def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, state_dir):
+@reference_options
+def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, state_dir, reference):
     """Measure the calibration in place while the device moves; change nothing.
 
     Exit 0 healthy, 65 degraded (recalibrate), 66 not enough motion to judge (a parked vehicle
@@ -545,7 +548,8 @@ def check_command(port, baud, seconds, max_norm_variation, max_dip_spread, as_js
             progress.show(elapsed, "checking {:.0f}/{:.0f} s, {} samples, the field turned {:.0f} deg".format(
                 elapsed, seconds, len(mags), sweep_deg(mags[-2000:])))
         try:
-            report, samples = check(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True)
+            report, samples = check(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True,
+                                    reference=reference)
         finally:
             progress.done()
     _keep(_state_dir(state_dir), "check", report, samples)

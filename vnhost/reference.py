@@ -25,6 +25,10 @@ TYPED_STRENGTH_SIGMA = 0.01                   # likewise the strength, as a frac
 WMM_COEFFICIENTS = "wmm/WMM_2025.COF"
 
 
+class BadReference(ConfigError):
+    """A value that cannot be the local field (the CLI makes it a usage error)."""
+
+
 @dataclass(frozen=True)
 class Reference:
     strength_g: float                         # total intensity, Gauss
@@ -43,10 +47,10 @@ def given(strength_g, dip_deg):
     """A reference typed in; ConfigError where it cannot be Earth's field."""
     strength_g, dip_deg = float(strength_g), float(dip_deg)
     if not MIN_STRENGTH_G <= strength_g <= MAX_STRENGTH_G:
-        raise ConfigError("field strength {:g} G is not Earth's (0.22-0.67 G at the surface; a WMM calculator "
+        raise BadReference("field strength {:g} G is not Earth's (0.22-0.67 G at the surface; a WMM calculator "
                           "gives it in nT: 50000 nT is 0.5 G)".format(strength_g))
     if not -90.0 <= dip_deg <= 90.0:
-        raise ConfigError("dip {:g} deg is not an angle between -90 and 90".format(dip_deg))
+        raise BadReference("dip {:g} deg is not an angle between -90 and 90".format(dip_deg))
     return Reference(strength_g, dip_deg, "given")
 
 
@@ -57,10 +61,10 @@ def parse_location(text):
     except ValueError:
         values = []
     if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
-        raise ConfigError("location {!r}: expected LAT,LON or LAT,LON,ALT (degrees, metres)".format(text))
+        raise BadReference("location {!r}: expected LAT,LON or LAT,LON,ALT (degrees, metres)".format(text))
     lat, lon, alt = (values + [0.0])[:3]
     if not (-90 <= lat <= 90 and -180 <= lon <= 360 and -1000 <= alt <= 100000):
-        raise ConfigError("location {!r}: latitude -90..90, longitude -180..180, altitude in metres".format(text))
+        raise BadReference("location {!r}: latitude -90..90, longitude -180..180, altitude in metres".format(text))
     return lat, (lon + 180.0) % 360.0 - 180.0, alt
 
 
@@ -94,10 +98,10 @@ def from_location(text, when=None):
 def resolve(field_strength=None, dip=None, location=None):
     """The reference the options give, or None. Strength and dip go together; a location alone."""
     if location is not None and (field_strength is not None or dip is not None):
-        raise ConfigError("give either --location or --field-strength with --dip, not both")
+        raise BadReference("give either --location or --field-strength with --dip, not both")
     if location is not None:
         return from_location(location)
     if (field_strength is None) != (dip is None):
-        raise ConfigError("--field-strength and --dip go together (both from a WMM calculator), or give "
+        raise BadReference("--field-strength and --dip go together (both from a WMM calculator), or give "
                           "--location")
     return None if field_strength is None else given(field_strength, dip)

@@ -22,12 +22,12 @@ from ..solver.fit import PREDICTION_SIGMAS
 #: rotation_cov: the mean square error of the rotation left in C (rad^2); why: a sentence.
 Candidate = namedtuple("Candidate", "source C B predicted rotation_cov why")
 
-def heading_differences(a, b, dip_deg):
+def heading_differences(a, b, dip_deg, grid=None):
     """Heading difference (degrees) between raw-frame solutions ``a`` and ``b`` at each attitude of
-    the grid, the field being what ``b`` says it is."""
+    the grid (or of ``grid``: a vehicle's envelope), the field being what ``b`` says it is."""
     Ca, Ba = (np.asarray(x, float) for x in a)
     Cb, Bb = (np.asarray(x, float) for x in b)
-    rotations, tilts, _ = attitude_grid()
+    rotations, tilts, _ = attitude_grid() if grid is None else grid
     I = math.radians(dip_deg)
     field = np.einsum("nji,j->ni", rotations, np.array([math.cos(I), 0.0, math.sin(I)]))
     raw = field @ np.linalg.inv(Cb).T + Bb
@@ -35,10 +35,10 @@ def heading_differences(a, b, dip_deg):
     return np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d))))
 
 
-def predicted(candidate, host, host_sigma_deg, dip_deg):
+def predicted(candidate, host, host_sigma_deg, dip_deg, grid=None):
     """The heading error (degrees, 2 sigma, worst attitude) that ``candidate`` (C, B) would leave,
     judged against the host solution (C, B) whose 1-sigma error per attitude is ``host_sigma_deg``."""
-    return float(np.max(heading_differences(candidate, host, dip_deg) + PREDICTION_SIGMAS * host_sigma_deg))
+    return float(np.max(heading_differences(candidate, host, dip_deg, grid) + PREDICTION_SIGMAS * host_sigma_deg))
 
 
 def choose(candidates, source="auto"):

@@ -35,6 +35,7 @@ from ..geometry import compose
 from ..solver.fit import PREDICTION_SIGMAS
 from .backup import BACKED_UP, backup_data, restore_plan, same
 from .choice import alignment_report, choose, uncertain
+from .vehicle import VERIFY_MAX_SECONDS, VERIFY_TURN_DEG, Refusal, VehicleRun
 
 # ---- acceptance limits, with their physical meaning ---------------------------------------------
 MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
@@ -91,6 +92,7 @@ class Options:
     interactive: bool = False
     confirm: bool = False                 # ask before persisting
     max_predicted: float = MAX_PREDICTED_DEG  # degrees: refuse to write a solution predicted to be worse
+    reference: object = None              # vnhost.reference.Reference, the local field: a vehicle's calibration needs it
 
 
 class Failure(Exception):
@@ -153,6 +155,7 @@ class Calibration:
         self._abort_requested = None
         self.events = []              # (phase, text) for a front end to show
         self.stream = "ascii"         # which output is listened to: "ascii", or "binary" (registers 75-77)
+        self.vehicle = VehicleRun(self.options.reference)   # a vehicle's motion, recognised (procedure.vehicle)
 
     # ---- the one transition function ---------------------------------------------------------
 
@@ -228,6 +231,7 @@ class Calibration:
         self.predicted, self.host, self._last_fit = math.inf, None, -math.inf
         # what was seen before the reset is not in the samples any more: the bins start again too
         self._bins_seen[:], self._cells_seen[:], self._centre = False, False, None
+        self.vehicle = VehicleRun(self.options.reference)
 
     def step(self, now, reply=None, samples=None, answer=None):
         if self.phase == "done":
@@ -453,6 +457,7 @@ class Calibration:
             self._host_refusal = exc
             centre = sphere_seed(data.mag)[0] if self._centre is None else self._centre
         self._grow_coverage(data.mag, centre)
+        self._observe_vehicle(data)
         self.events.append(("collect", "coverage"))
 
     def _grow_coverage(self, mags, centre):
@@ -499,6 +504,8 @@ class Calibration:
 
     def _completeness(self, elapsed):
         """How far collection is towards what it needs (bins, time, the predicted error), 0 to 1."""
+        if self.vehicle.active:
+            return self.vehicle.completeness()
         bins = min(1.0, self.coverage.get("bins_filled", 0) / float(MIN_BINS_HOST))
         accuracy = min(1.0, TARGET_PREDICTED_DEG / self.predicted) if self.predicted > 0 else 1.0
         seconds = min(1.0, elapsed / MIN_HOST_SECONDS)
@@ -513,6 +520,8 @@ class Calibration:
         about the axes can leave a bin empty. Every candidate is judged against the host fit, so no
         other can be predicted better before it is. ``--source onboard`` waits for register 47 to
         stop changing with all 8 bins filled (writing it earlier would write a moving target)."""
+        if self.vehicle.active:
+            return self.vehicle.enough(elapsed, MIN_HOST_SECONDS)
         bins = self.coverage.get("bins_filled", 0)
         if elapsed < MIN_COLLECT_SECONDS or bins < MIN_BINS_HOST:
             return False
@@ -547,6 +556,8 @@ class Calibration:
                               len(raw_data), turned, MIN_SOLVE_SAMPLES, MIN_SWEEP_DEG), NotEnoughDataError)
         if reg47 is not None:
             self.onboard_raw = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
+        if self.vehicle.active:
+            return self._vehicle_solve(now, raw_data)
         if self.host is None:
             # one observability test for every source: what the host fit cannot support, the on-board
             # solution is not taken from either
@@ -672,6 +683,45 @@ class Calibration:
         self._offsets = True
         return self._apply(now)
 
+    # ---- a vehicle (procedure.vehicle: the motion recognised, the envelope fit, its verification) --
+
+    def _observe_vehicle(self, data):
+        reg23 = self.saved[MagCompensation]
+        prior = (np.array(reg23.C), np.array(reg23.B)) if self.options.dry_run else (np.eye(3), np.zeros(3))
+        self.vehicle.observe(data, prior)
+        if self.vehicle.active:
+            self.predicted = self.vehicle.predicted
+            self.coverage["suggestion"] = self.vehicle.advice()
+
+    def _vehicle_solve(self, now, raw_data):
+        reg23 = self.saved[MagCompensation]
+        onboard = None if self.onboard_raw is None or self._invalid(self.onboard_raw, raw_data) else self.onboard_raw
+        try:
+            candidates, best, reason, notes = self.vehicle.solve(raw_data, (np.array(reg23.C), np.array(reg23.B)),
+                                                                 onboard, self.options.max_predicted)
+        except Refusal as refusal:
+            raise Failure(refusal.reason, refusal.message, refusal.kind) from None
+        self.notes.extend(notes)
+        self.host_raw = (candidates[0].C, candidates[0].B)
+        problem = self._invalid(self.host_raw, raw_data)
+        if problem:
+            raise Failure("host_invalid", "the vehicle's envelope fit fails validation: " + problem)
+        self._last_candidates = candidates
+        self.solution, self.source, self.source_reason = (best.C, best.B), best.source, reason
+        self._rotation_cov, self.predicted = best.rotation_cov, best.predicted
+        self.predictions = {c.source: c.predicted for c in candidates}
+        return self._dry_run_done(now, raw_data) if self.options.dry_run else self._apply(now)
+
+    def _vehicle_verifying(self, elapsed):
+        """A vehicle's verification goes on until its fresh data have turned far enough."""
+        return self.vehicle.active and len(self.samples) >= 3 and self.vehicle.verify_more(self._arrays(), elapsed)
+
+    def _vehicle_verified(self):
+        if self.vehicle.active and self.vehicle.verify_more(self._arrays(), 0.0):
+            raise Failure("verification_no_motion", "the vehicle hardly turned while verifying (less than {:.0f} deg in "
+                                                    "{:.0f} s): keep driving".format(VERIFY_TURN_DEG, VERIFY_MAX_SECONDS),
+                          NotEnoughDataError)
+
     # ---- apply, verify, persist -------------------------------------------------------------
 
     def _apply(self, now):
@@ -686,17 +736,20 @@ class Calibration:
     def _metrics(self, data, C=None, B=None):
         from ..solver.coverage import coverage
         from ..solver.metrics import verify
-        m = verify(data, C, B, self.options.max_norm_variation, rotation_cov=self._rotation_cov,
-                   gyro_consistent=(self.alignment or {}).get("gyro_consistent"))
+        gyro_ok = (self.alignment or {}).get("gyro_consistent")
+        if self.vehicle.active:   # a vehicle's vertical: the lean of its turns out, its gyro judged by its turns
+            data, gyro_ok = self.vehicle.for_vertical(data)
+        m = verify(data, C, B, self.options.max_norm_variation, rotation_cov=self._rotation_cov, gyro_consistent=gyro_ok)
         X = data.mag if C is None else (data.mag - B) @ np.asarray(C).T
         grid = coverage(X, np.zeros(3))["grid_filled_pct"]
-        needed = 0.0 if self._offsets else MIN_VERIFY_GRID_PCT  # planar, as asked
+        needed = 0.0 if self._offsets or self.vehicle.active else MIN_VERIFY_GRID_PCT  # planar: as asked, or a vehicle
         dip_ok = m["dip_spread_deg"] is None or m["dip_spread_deg"] < self.options.max_dip_spread
         norm_ok = m["norm_half_range_pct"] < self.options.max_norm_variation
         return {"norm_std_pct": m["norm_std_pct"], "norm_half_range_pct": m["norm_half_range_pct"],
                 "samples": m["samples"], "dip_deg": m["dip_deg"], "dip_spread_deg": m["dip_spread_deg"],
                 "dip_noise_deg": m["dip_noise_deg"], "dip_samples": m["dip_samples"],
-                "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid,
+                "heading_error_bound_deg": self.vehicle.verification(m, self._rotation_cov) if self.vehicle.active
+                else m["heading_error_bound_deg"], "grid_filled_pct": grid,
                 "passed": bool(norm_ok and dip_ok and grid >= needed), "vertical": m["vertical"]}
 
     def _applied(self, now, replies):
@@ -710,7 +763,8 @@ class Calibration:
         """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
         self._take(samples)
         elapsed = now - self._verify_start
-        if elapsed < VERIFY_SECONDS - 0.05:   # (a last listen of a few ms would not move a virtual clock)
+        if elapsed < VERIFY_SECONDS - 0.05 or self._vehicle_verifying(elapsed):   # (a last listen of a few ms
+                                                                                 # would not move a virtual clock)
             if len(self.samples) >= 3:
                 X = np.array([s[1] for s in self.samples], float)
                 self._grow_verify_coverage(X)
@@ -731,7 +785,8 @@ class Calibration:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
         self.verification = self._metrics(self._arrays())
         v = self.verification
-        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not self._offsets:
+        self._vehicle_verified()
+        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not (self._offsets or self.vehicle.active):
             raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
                                                     "sphere): keep turning it".format(v["grid_filled_pct"]),
                           NotEnoughDataError)
@@ -903,6 +958,8 @@ class Calibration:
             "predictions": {k: round(v, 4) for k, v in self.predictions.items()},
             "alignment": self.alignment,
             "verification": self.verification,
+            "reference": self.options.reference.to_json() if self.options.reference is not None else None,
+            "envelope": self.vehicle.report(),
             "coverage": {"bins_filled": self.coverage.get("bins_filled", 0),
                          "grid_filled_pct": self.coverage.get("grid_filled_pct", 0.0)},
             "applied": bool(self.applied and passed), "persisted": self.persisted, "dry_run": self.options.dry_run,

@@ -78,8 +78,18 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
             report = runner.run()
     solution = report.get("solution")
     true = truth(np.array(solution["C"]), np.array(solution["B"])) if solution else None
+    if solution and report.get("envelope") and engine is None:   # a vehicle's: judged over its envelope
+        true = dict(true, over_envelope=over_envelope(sim.world, solution, report["envelope"]))
     return {"report": report, "true": true, "collected": runner.machine.collected, "truth": truth,
             "collect_seconds": report["phase_seconds"].get("collect")}
+
+
+def over_envelope(world, solution, envelope):
+    """The true heading errors of a report's ``solution`` over the report's ``envelope``."""
+    from ..solver.envelope import Envelope
+    from .envelope_truth import envelope_errors
+    e = Envelope(envelope["roll_deg"], envelope["pitch_deg"], envelope["roll_centre_deg"], envelope["pitch_centre_deg"])
+    return envelope_errors(world, np.array(solution["C"]), np.array(solution["B"]), e)
 
 
 def matrix(runs, variants=None, seed0=1, table=None):

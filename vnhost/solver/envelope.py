@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..geometry import matrix_from_ypr
-from .fit import MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
+from .fit import DEFAULT_DIP_DEG, MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
 from . import envelope_model as model
 from .data import Samples
 from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
@@ -113,6 +113,8 @@ class EnvelopeSolution:
     dip_deg: float
     strength: float
     notes: list = field(default_factory=list)
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # m/s, sensor frame: the lean of turns
+    gyro_consistent: object = None       # the gyro judged by the field's turn (None: not judged)
 
     @property
     def complete(self):
@@ -150,7 +152,7 @@ def gyro_agrees(samples, centre):
     return abs(scale - 1.0) <= GYRO_SCALE_TOLERANCE
 
 
-def _without_lean(samples, velocity):
+def without_lean(samples, velocity):
     """The samples with the acceleration of turning at ``velocity`` (m/s, sensor frame) taken out of
     the accelerometer: the specific force is a - g, and a = w x u with w the rate about the vertical."""
     if not np.any(velocity):
@@ -216,13 +218,17 @@ def fit_envelope(samples, reference, prior=None, vert=None):
     C0, B0 = (np.eye(3), np.zeros(3)) if prior is None else (np.asarray(prior[0], float), np.asarray(prior[1], float))
     _, B_seed = planar_offsets(samples, C0, B0)
     consistent = gyro_agrees(samples, B_seed)
-    velocity = np.zeros(3)
+    velocity, last = np.zeros(3), None
     for _ in range(LEAN_ROUNDS if vert is None and samples.gyro is not None else 1):
-        used = vert if vert is not None else find_vertical(_without_lean(samples, velocity), gyro_consistent=consistent)
+        used = vert if vert is not None else find_vertical(without_lean(samples, velocity), gyro_consistent=consistent)
         fitted = _fit(samples, used, reference, C0, B0, B_seed)
-        velocity = velocity + fitted[-1]
-        if np.linalg.norm(fitted[-1]) < LEAN_TOLERANCE:
+        step = fitted[-1]
+        if np.linalg.norm(step) < LEAN_TOLERANCE:
             break
+        # each round sees a like part of what is left (the blend's share of the lean): the rest of
+        # the geometric series is added at once
+        ratio = float(step @ last) / float(last @ last) if last is not None and last @ last > 0 else 0.0
+        velocity, last = velocity + step / (1.0 - ratio if 0.0 < ratio < 0.8 else 1.0), step
     C, B, H, held, supported, dilution, Q, trusted, problem, _ = fitted
     F = reference.strength_g
     cov = model.covariance(H, held, (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg)))
@@ -243,4 +249,25 @@ def fit_envelope(samples, reference, prior=None, vert=None):
     return EnvelopeSolution(C=C_body, B=B_body, envelope=envelope, covariance=cov, parameters=parameters,
                             predicted_heading_error_deg=PREDICTION_SIGMAS * float(np.max(sigma)),
                             heading_sigma_deg=sigma, noise=problem.sigma_n, samples_used=int(len(samples)),
-                            dip_deg=reference.dip_deg, strength=F, notes=notes)
+                            dip_deg=reference.dip_deg, strength=F, notes=notes, velocity=velocity,
+                            gyro_consistent=consistent)
+
+
+def envelope_bound(norm_half_range_pct, dip_deg, rotation_cov, envelope, reference_dip_deg):
+    """Verification's heading bound over an envelope (degrees), from fresh data of a vehicle.
+
+    Three parts, independent, in quadrature: what the norm's ripple allows in the plane of the
+    turns (a residual offset e across the field shows as a ripple of e cos(dip) in the norm and
+    turns the heading by e / (F cos(dip)): half-range / cos^2(dip)); what the dip measured against
+    the reference says of the field's vertical part (an error of the dip by d turns the heading by
+    up to d sin(tilt) at the envelope's largest tilt); and the rotation's uncertainty, which neither
+    sees, over the envelope's attitudes. ``reference_dip_deg`` None: the dip measured stands for it
+    (no dip part)."""
+    reference = dip_deg if reference_dip_deg is None else reference_dip_deg
+    reference = DEFAULT_DIP_DEG if reference is None else reference
+    cos = max(math.cos(math.radians(reference)), 1e-3)
+    ripple = math.degrees(norm_half_range_pct / 100.0 / cos ** 2)
+    dip = 0.0 if dip_deg is None else abs(dip_deg - reference) * math.sin(math.radians(envelope.max_tilt_deg()))
+    rotation = PREDICTION_SIGMAS * float(np.max(heading_sigma_deg(("rot_x", "rot_y", "rot_z"), np.asarray(rotation_cov),
+                                                                  np.eye(3), 1.0, reference, grid=envelope.grid())))
+    return math.sqrt(ripple ** 2 + dip ** 2 + rotation ** 2)

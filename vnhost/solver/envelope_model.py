@@ -16,8 +16,9 @@ The residuals, weighted: ``|C (m - B)| - F`` for every sample (the magnetometer'
 ``down . C (m - B) - F sin I`` for those with a trusted vertical (the noise, and the tilt error
 counted once per correlation time). A vehicle in a turn accelerates towards the turn's centre, and
 over a turn the accelerometer's vertical leans with it: ``a = w x u``, w the turn rate about the
-vertical and u the velocity in the sensor frame (constant: a vehicle goes where it points). Three
-columns ``u_x``, ``u_y``, ``u_z`` (m/s) take that out of the vertical equation; they are fitted with
+vertical and u the velocity in the sensor frame (constant: a vehicle goes where it points, level).
+Two columns ``u_x``, ``u_y`` (m/s, levelled: along the vertical u would not lean it, and cannot be
+seen) take that out of the vertical equation; they are fitted with
 the rest, and turns both ways tell them from the calibration (their sign follows the turn's). Two
 nuisance columns follow: the reference's strength and dip, whose own errors are propagated, not
 fitted. Parameters the information test does not
@@ -34,7 +35,7 @@ from ..geometry import attitude_grid
 from .fit import MAX_DILUTION
 
 NAMES = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_xy", "rot_z", "C_xz", "C_yz", "C_zz", "C_zx", "C_zy")
-MOTION = ("u_x", "u_y", "u_z")    # the velocity, m/s, in the levelled frame
+MOTION = ("u_x", "u_y")           # the velocity, m/s, in the levelled frame: a vehicle moves level
 GRAVITY = 9.80665
 VELOCITY_RANGE = 30.0             # m/s: how fast a vehicle may go, as a (loose) prior on u
 #: the plausible error of a parameter the data do not support (1 sigma): the plausible hard and soft
@@ -105,7 +106,7 @@ class Problem:
             dz = Y @ dC.T - C @ dB
             columns.append(np.concatenate([np.sum(U * dz, axis=1) / self.sigma_n,
                                            np.sum(self.down * dz[self.trusted], axis=1) / self.sigma_v]))
-        for k in range(3):
+        for k in range(len(MOTION)):
             columns.append(np.concatenate([np.zeros(len(n)), lean[:, k] / self.sigma_v]))
         ones = np.ones(len(Zv))
         columns.append(np.concatenate([-np.ones(len(n)) / self.sigma_n, -sI * ones / self.sigma_v]))
@@ -117,7 +118,7 @@ def _step(problem, C, B, p, delta):
     for name, d in zip(NAMES, delta):
         dB, dC = direction(name, C)
         C, B = C + d * dC, B + d * dB
-    problem.u = p[len(NAMES):] + delta[len(NAMES):]
+    problem.u = np.r_[p[len(NAMES):] + delta[len(NAMES):], 0.0]
     return C, B, p + delta
 
 
@@ -126,8 +127,8 @@ def solve(problem, C, B, held):
     pulled towards the prior by PRIOR_SIGMA, the others by LOOSE times that; the velocity is fitted too
     (``problem.u``). Returns (C, B, p: the change from the prior)."""
     k = len(NAMES) + len(MOTION)
-    weight = np.concatenate([np.where(held, 1.0, 1.0 / LOOSE) / PRIOR_SIGMA, np.full(3, 1.0 / VELOCITY_RANGE)])
-    p = np.concatenate([np.zeros(len(NAMES)), problem.u])
+    weight = np.concatenate([np.where(held, 1.0, 1.0 / LOOSE) / PRIOR_SIGMA, np.full(len(MOTION), 1.0 / VELOCITY_RANGE)])
+    p = np.concatenate([np.zeros(len(NAMES)), problem.u[:len(MOTION)]])
     def cost_of(r, p):
         return float(r @ r) + float(np.sum((weight * p) ** 2))
     r, J = problem.jacobian(C, B)
@@ -140,7 +141,7 @@ def solve(problem, C, B, held):
         r2, J2 = problem.jacobian(C2, B2)
         cost2 = cost_of(r2, p2)
         if not cost2 < cost:
-            problem.u = p[len(NAMES):]
+            problem.u = np.r_[p[len(NAMES):], 0.0]
         if cost2 < cost:
             done = cost - cost2 < 1e-10 * cost
             C, B, p, r, J, cost, lam = C2, B2, p2, r2, J2, cost2, lam / 10
@@ -150,7 +151,7 @@ def solve(problem, C, B, held):
             lam *= 10
             if lam > 1e8:
                 break
-    problem.u = p[len(NAMES):]
+    problem.u = np.r_[p[len(NAMES):], 0.0]
     return C, B, p[:len(NAMES)]
 
 

@@ -1,0 +1,206 @@
+"""A vehicle inside the procedure: recognising its motion, when it has shown enough, what to write.
+
+A boat or a car is never tumbled: it turns through every heading while its roll and pitch stay
+within a band. ``motion`` measures that from the accelerometer and the gyro (no magnetometer: it
+holds whatever the calibration in place is): the tilt's spread about its mean, and how far the
+device turned about the vertical each way. A run is a vehicle's once it has turned
+``MIN_VEHICLE_TURN_DEG`` with the tilt inside ``VEHICLE_MAX_TILT_DEG`` (a hand-held device leaves
+the band within seconds, and once it has, the run is never taken for a vehicle's), and only with a
+reference field (``vnhost.reference``): without one, a vehicle's data are refused as planar, as
+before. Its completion rule: every heading seen, turns both ways (``MIN_EACH_WAY_DEG`` each: the
+lean of the vertical in turns and a gyro's scale error change sign with the turn, so both ways
+average them out), and the envelope fit (``solver.envelope``) predicting ``VEHICLE_TARGET_DEG``
+over the envelope. The on-board solution is a candidate only where the envelope fit supports
+every parameter, as the full fit's test requires of it on a sphere. Pure: no I/O; the machine calls
+it in a few lines.
+"""
+
+import math
+
+import numpy as np
+
+from ..errors import NotEnoughDataError, RejectedError, VnhostError
+
+VEHICLE_MAX_TILT_DEG = 30.0     # a vehicle's tilt stays within this of its mean; a hand-held device's does not
+MIN_VEHICLE_TURN_DEG = 45.0     # turned this far about the vertical, in all: a vehicle that moves
+MIN_HEADINGS_DEG = 360.0        # every heading seen ...
+MIN_EACH_WAY_DEG = 180.0        # ... in turns both ways, each at least this far
+VEHICLE_TARGET_DEG = 1.0        # collection may stop once the envelope fit predicts this (2 sigma, worst attitude)
+VERIFY_TURN_DEG = 90.0          # verification's fresh data turn at least this far ...
+VERIFY_MAX_SECONDS = 120.0      # ... within this long
+
+
+class Refusal(Exception):
+    """A vehicle's run that cannot write anything: reason code, sentence, error class (the machine
+    turns it into its Failure)."""
+
+    def __init__(self, reason, message, kind=RejectedError):
+        super().__init__(message)
+        self.reason, self.message, self.kind = reason, message, kind
+
+
+def motion(data):
+    """{"tilt_deg", "left_deg", "right_deg", "headings_deg"} of ``data`` (Samples with accelerometer,
+    gyro and times), or None without them. Left is a turn to port (counter-clockwise seen from above)."""
+    if data.accel is None or data.gyro is None or data.t is None or len(data) < 3:
+        return None
+    down = -np.asarray(data.accel, float)
+    down /= np.linalg.norm(down, axis=1)[:, None]
+    mean = down.mean(axis=0)
+    mean /= np.linalg.norm(mean)
+    tilt = np.degrees(np.arccos(np.clip(down @ mean, -1.0, 1.0)))
+    turn = np.degrees(np.sum(np.asarray(data.gyro, float)[1:] * down[1:], axis=1) * np.diff(data.t))
+    heading = np.concatenate([[0.0], np.cumsum(turn)])
+    return {"tilt_deg": float(np.percentile(tilt, 99)), "right_deg": float(np.sum(turn[turn > 0])),
+            "left_deg": float(-np.sum(turn[turn < 0])), "headings_deg": float(np.ptp(heading))}
+
+
+def complete(m):
+    return bool(m and m["headings_deg"] >= MIN_HEADINGS_DEG and min(m["left_deg"], m["right_deg"]) >= MIN_EACH_WAY_DEG)
+
+
+def _words(m):
+    return "{:.0f} deg to the left and {:.0f} deg to the right, {:.0f} deg of heading".format(
+        m["left_deg"], m["right_deg"], min(m["headings_deg"], 360.0))
+
+
+class VehicleRun:
+    """What the procedure knows of a vehicle's motion, stepped with the data as they come."""
+
+    def __init__(self, reference=None):
+        self.reference = reference
+        self.active = False          # a vehicle's motion, with a reference: the envelope fit decides
+        self.excluded = False        # the tilt left the band once: not a vehicle
+        self.motion = None
+        self.solution = None         # solver.envelope.EnvelopeSolution of the last fit
+        self.refusal = None
+        self.predicted = math.inf
+
+    def observe(self, data, prior):
+        """New data (all collected so far, in the frame ``prior`` (C, B) is the compensation of)."""
+        from ..solver.envelope import fit_envelope
+        m = motion(data)
+        if m is None:
+            return
+        self.motion = m
+        if m["tilt_deg"] > VEHICLE_MAX_TILT_DEG:
+            self.excluded, self.active = True, False
+        elif not self.excluded and self.reference is not None and m["left_deg"] + m["right_deg"] >= MIN_VEHICLE_TURN_DEG:
+            self.active = True
+        if not self.active or not complete(m):   # no prediction can end collection before the turns are complete
+            return
+        try:
+            self.solution, self.refusal = fit_envelope(data, self.reference, prior), None
+            self.predicted = self.solution.predicted_heading_error_deg
+        except VnhostError as exc:
+            self.solution, self.refusal, self.predicted = None, exc, math.inf
+
+    def enough(self, elapsed, min_seconds):
+        return self.active and complete(self.motion) and self.predicted <= VEHICLE_TARGET_DEG and elapsed >= min_seconds
+
+    def completeness(self):
+        """0 to 1: the turns each way and the prediction against what they need."""
+        m = self.motion or {"left_deg": 0.0, "right_deg": 0.0}
+        turns = min(1.0, min(m["left_deg"], m["right_deg"]) / MIN_EACH_WAY_DEG)
+        return (turns + min(1.0, VEHICLE_TARGET_DEG / self.predicted if self.predicted > 0 else 1.0)) / 2.0
+
+    def advice(self):
+        m = self.motion
+        if not complete(m):
+            return "a vehicle's motion: keep driving, turning both ways through every heading ({} so far)".format(_words(m))
+        return "a vehicle's motion: every heading seen, both ways; keep driving until the prediction meets {} deg".format(
+            VEHICLE_TARGET_DEG)
+
+    def solve(self, raw_data, prior, onboard, max_predicted):
+        """The candidates over the envelope and the one to write: (candidates, best, reason), or a
+        Refusal. The final envelope fit uses every sample, in the raw frame (``prior``: register 23)."""
+        from ..solver.envelope import fit_envelope
+        from .choice import Candidate, choose, predicted
+        m = motion(raw_data)
+        if not complete(m):
+            raise Refusal("not_enough_motion", "not enough motion to calibrate a vehicle: it turned {} (every heading, "
+                          "at least {:.0f} deg each way, are needed); nothing was applied".format(
+                              _words(m), MIN_EACH_WAY_DEG), NotEnoughDataError)
+        try:
+            self.solution = solution = fit_envelope(raw_data, self.reference, prior)
+        except VnhostError as exc:
+            raise Refusal("host_fit_refused", "the vehicle's envelope fit is refused: {}".format(exc)) from None
+        self.predicted = solution.predicted_heading_error_deg
+        grid = solution.envelope.grid()
+        out = [Candidate("host-envelope", solution.C, solution.B, self.predicted, solution.rotation_cov(),
+                         "over the envelope seen (roll {:.1f} deg, pitch {:.1f} deg, every heading)".format(
+                             solution.envelope.roll_deg, solution.envelope.pitch_deg))]
+        notes = []
+        if onboard is not None and solution.complete:
+            out.append(Candidate("onboard", onboard[0], onboard[1], predicted(onboard, (solution.C, solution.B),
+                                 solution.heading_sigma_deg, solution.dip_deg, grid), solution.rotation_cov(), ""))
+        elif onboard is not None:
+            notes.append("the on-board solution was not used: the vehicle's motion does not support every parameter "
+                         "(held towards register 23: {})".format(", ".join(
+                             n for n, p in solution.parameters.items() if not p["estimated"])))
+        best, reason = choose(out, "auto")
+        if best.predicted > max_predicted:
+            raise Refusal("heading_uncertain", "the vehicle's calibration is predicted to leave up to {:.2f} deg of "
+                          "heading error over its envelope (limit {} deg): nothing was applied; drive longer, turning "
+                          "both ways".format(best.predicted, max_predicted), NotEnoughDataError)
+        return out, best, reason, notes + solution.notes
+
+    def verification(self, metrics, rotation_cov):
+        """Verification's heading bound over the envelope, for the metrics of fresh data."""
+        from ..solver.envelope import envelope_bound
+        return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], rotation_cov,
+                              self.solution.envelope, self.reference.dip_deg)
+
+    def for_vertical(self, data):
+        """(data, gyro verdict) to find the vertical of a vehicle's fresh data with: the lean of its
+        turns taken out of the accelerometer, its gyro judged by its turns (``solver.envelope``)."""
+        from ..solver.envelope import without_lean
+        if self.solution is None or data.gyro is None:
+            return data, None
+        return without_lean(data, self.solution.velocity), self.solution.gyro_consistent
+
+    def verify_more(self, data, elapsed):
+        """Whether verification should go on: the fresh data have not turned far enough yet."""
+        m = motion(data)
+        turned = 0.0 if m is None else m["left_deg"] + m["right_deg"]
+        return turned < VERIFY_TURN_DEG and elapsed < VERIFY_MAX_SECONDS
+
+    def report(self):
+        """The report's ``envelope``: None unless the run was a vehicle's."""
+        if not self.active or self.solution is None:
+            return None
+        out = self.solution.envelope.to_json()
+        out.update({"parameters": self.solution.parameters, "motion": self.motion})
+        return out
+
+
+def vehicle_motion(data):
+    """The ``motion`` of data that look like a vehicle's (tilts in the band, turns), else None."""
+    m = motion(data)
+    if m is None or m["tilt_deg"] > VEHICLE_MAX_TILT_DEG or m["left_deg"] + m["right_deg"] < MIN_VEHICLE_TURN_DEG:
+        return None
+    return m
+
+
+def check_gyro(samples):
+    """For the health check: a vehicle's gyro judged by its turns (its vertical hardly turns, so the
+    vertical's own check cannot judge it), or None for other motion."""
+    from ..solver.envelope import gyro_agrees
+    return gyro_agrees(samples, np.zeros(3)) if vehicle_motion(samples) is not None else None
+
+
+def check_over_envelope(samples, verification, reference=None):
+    """For the health check of a vehicle: {"envelope": ...} and the heading bound over it (replacing
+    the whole sphere's in ``verification``); {} for other motion or no verification."""
+    from ..solver.envelope import envelope_bound, envelope_seen
+    m = vehicle_motion(samples)
+    if m is None or not verification:
+        return {}
+    down = -np.asarray(samples.accel, float)
+    envelope = envelope_seen(down / np.linalg.norm(down, axis=1)[:, None])
+    verification["heading_error_bound_deg"] = envelope_bound(
+        verification["norm_half_range_pct"], verification["dip_deg"], np.zeros((3, 3)), envelope,
+        None if reference is None else reference.dip_deg)
+    out = envelope.to_json()
+    out["motion"] = m
+    return {"envelope": out, "reference": None if reference is None else reference.to_json()}
