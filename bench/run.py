@@ -21,6 +21,7 @@ BENCHMARKS = (
     (7, "fit_speed"),
     (8, "onboard_vs_host"),
     (9, "variants"),
+    (10, "vehicles"),
 )
 
 

@@ -26,6 +26,7 @@ MIN_VEHICLE_TURN_DEG = 45.0     # turned this far about the vertical, in all: a 
 MIN_HEADINGS_DEG = 360.0        # every heading seen ...
 MIN_EACH_WAY_DEG = 180.0        # ... in turns both ways, each at least this far
 VEHICLE_TARGET_DEG = 1.0        # collection may stop once the envelope fit predicts this (2 sigma, worst attitude)
+TURN_BLOCK_SECONDS = 1.0        # turning each way is summed over blocks this long
 VERIFY_TURN_DEG = 90.0          # verification's fresh data turn at least this far ...
 VERIFY_MAX_SECONDS = 120.0      # ... within this long
 
@@ -51,8 +52,11 @@ def motion(data):
     tilt = np.degrees(np.arccos(np.clip(down @ mean, -1.0, 1.0)))
     turn = np.degrees(np.sum(np.asarray(data.gyro, float)[1:] * down[1:], axis=1) * np.diff(data.t))
     heading = np.concatenate([[0.0], np.cumsum(turn)])
-    return {"tilt_deg": float(np.percentile(tilt, 99)), "right_deg": float(np.sum(turn[turn > 0])),
-            "left_deg": float(-np.sum(turn[turn < 0])), "headings_deg": float(np.ptp(heading))}
+    # each way in whole seconds, so that the gyro's noise does not add up as turning
+    second = np.floor((data.t[1:] - data.t[0]) / TURN_BLOCK_SECONDS).astype(int)
+    blocks = np.bincount(second, weights=turn)
+    return {"tilt_deg": float(np.percentile(tilt, 99)), "right_deg": float(np.sum(blocks[blocks > 0])),
+            "left_deg": float(-np.sum(blocks[blocks < 0])), "headings_deg": float(np.ptp(heading))}
 
 
 def complete(m):
@@ -61,7 +65,7 @@ def complete(m):
 
 def _words(m):
     return "{:.0f} deg to the left and {:.0f} deg to the right, {:.0f} deg of heading".format(
-        m["left_deg"], m["right_deg"], min(m["headings_deg"], 360.0))
+        abs(m["left_deg"]), abs(m["right_deg"]), min(m["headings_deg"], 360.0))
 
 
 class VehicleRun:

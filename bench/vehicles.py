@@ -1,0 +1,133 @@
+"""Benchmark 10: vehicles (issue 15): a boat and a car calibrated from their own motion.
+
+A seeded Monte Carlo of whole calibrations, unattended, virtual time, with the local field given
+(0.5 G, 60 deg, the simulator's): the simulator's boat (roll +-15 deg at 7 s, pitch +-7 deg at 5 s,
+slow turns both ways, 2 m/s) and car (+-5 deg, 3 m/s), and the car of the device model written
+apart from vnhost (``tests/independent/vn100.py``; it has no boat). For each run, the true heading
+error over the envelope the report names (worst and RMS), whether the prediction and verification's
+bound cover it, and, on the same samples, what offsets-only calibrations leave over the same
+envelope: ArduPilot's and PX4's kind (the hard iron in the plane of the turns, the soft iron and
+the vertical offset as they were) and full 3-D offsets with the reference (the vertical offset from
+the field's known vertical part too; soft iron identity).
+
+    python bench/vehicles.py [--quick] [--markdown]
+"""
+
+import math
+import sys
+
+import numpy as np
+
+import common
+from vnhost.reference import given
+from vnhost.sim import montecarlo as mc
+
+RUNS = 16                          # per vehicle of the simulator; the independent car gets half; --quick: 2
+REFERENCE = given(0.5, 60.0)
+WORST_TARGET, RMS_TARGET = 1.0, 0.4
+VEHICLES = (("boat", {"motion": "boat"}), ("car", {"motion": "car"}))
+
+
+class _World:
+    """The independent model's iron and field, shaped as the simulator's World for envelope_truth."""
+
+    def __init__(self, engine):
+        self.soft_iron, self.hard_iron, self.field_ned = engine.S, engine.H, engine.f_ned
+
+
+def offsets_only(samples, reference):
+    """(planar, 3-D): the two offsets-only calibrations of raw ``samples`` (soft iron identity)."""
+    from vnhost.solver.fit import planar_offsets
+    from vnhost.solver.vertical import vertical
+    C, B = planar_offsets(samples, np.eye(3), np.zeros(3))
+    down = vertical(samples, True).down
+    d = down.mean(axis=0) / np.linalg.norm(down.mean(axis=0))
+    lift = float(np.mean(np.sum((samples.mag - B) * down, axis=1))) - reference.strength_g * math.sin(
+        math.radians(reference.dip_deg))
+    return (C, B), (C, B + lift * d / float(np.mean(down @ d)))
+
+
+def one(name, options, seed, independent=None):
+    from vnhost.sim.envelope_truth import envelope_errors
+    from vnhost.solver.envelope import Envelope
+    calibrate = {"reference": REFERENCE, "timeout": 400}
+    if independent is None:
+        run = mc.calibrate_once(dict(options, seed=seed), calibrate_options=calibrate)
+        from vnhost.sim.device import SimulatedVN100
+        world = SimulatedVN100(dict(options, seed=seed)).world
+    else:
+        engine_options = dict(options, seed=seed)
+        run = mc.calibrate_once(engine=independent(engine_options), truth=lambda C, B: {},
+                                calibrate_options=calibrate)
+        world = _World(independent(engine_options))
+    report = run["report"]
+    row = {"vehicle": name, "seed": seed, "status": report["status"], "reason": report["reason"],
+           "collect": report["phase_seconds"].get("collect"), "bound": (report["verification"] or {}).get(
+               "heading_error_bound_deg"), "predicted": report["predicted_heading_error_deg"]}
+    e = report.get("envelope")
+    if report["solution"] is None or e is None:
+        return row
+    envelope = Envelope(e["roll_deg"], e["pitch_deg"], e["roll_centre_deg"], e["pitch_centre_deg"])
+    def over(C, B):
+        return envelope_errors(world, np.asarray(C), np.asarray(B), envelope)
+    true = over(report["solution"]["C"], report["solution"]["B"])
+    planar, three = offsets_only(run["collected"], REFERENCE)
+    row.update(worst=true["heading_error_worst_deg"], rms=true["heading_error_rms_deg"], roll=e["roll_deg"],
+               pitch=e["pitch_deg"], planar=over(*planar)["heading_error_worst_deg"],
+               three=over(*three)["heading_error_worst_deg"])
+    return row
+
+
+def rows_for(label, rows):
+    done = [r for r in rows if "worst" in r]
+    failed = ["seed {} {}".format(r["seed"], r["reason"]) for r in rows if r["status"] != "passed"]
+    if not done:
+        return [common.Row(10, "{}: {} runs, none passed ({})".format(label, len(rows), ", ".join(failed)),
+                           "-", "-", "-", "-", False)]
+    worst = [r["worst"] for r in done]
+    rms = [r["rms"] for r in done]
+    def pct(flags):
+        return 100.0 * sum(flags) / len(rows)
+    within = pct(r["worst"] < WORST_TARGET and r["rms"] < RMS_TARGET for r in done)
+    covers = pct(r["bound"] is not None and r["bound"] >= r["worst"] for r in done)
+    predicted = pct(r["predicted"] is not None and r["predicted"] >= r["worst"] for r in done)
+    planar = [r["planar"] for r in done]
+    three = [r["three"] for r in done]
+    return [
+        common.Row(10, "{}: {} runs, {} passed{}; envelope roll {:.1f}, pitch {:.1f} deg (median)".format(
+            label, len(rows), len(done), " (failed: " + ", ".join(failed) + ")" if failed else "",
+            common.median([r["roll"] for r in done]), common.median([r["pitch"] for r in done])),
+            "over the envelope: worst {:.2f} median, {:.2f} p95, {:.2f} max; RMS {:.2f} median, {:.2f} max deg".format(
+                common.median(worst), common.percentile(worst, 95), max(worst), common.median(rms), max(rms)),
+            "offsets in the plane (ArduPilot, PX4): worst {:.2f} median, {:.2f} max; 3-D offsets with the "
+            "reference: {:.2f} median, {:.2f} max".format(common.median(planar), max(planar), common.median(three),
+                                                           max(three)),
+            "{:.1f} x".format(common.median(planar) / max(common.median(worst), 1e-9)),
+            "worst < {} and RMS < {} deg in >= 95 % of runs".format(WORST_TARGET, RMS_TARGET), within >= 95),
+        common.Row(10, "{}: coverage, time".format(label),
+                   "bound covers {:.0f} %, prediction covers {:.0f} %; bound {:.2f} median; collection {:.0f} s "
+                   "median".format(covers, predicted, common.median([r["bound"] for r in done]),
+                                   common.median([r["collect"] for r in done])),
+                   "the true worst over the envelope, same run", "-", "bound covers >= 95 %", covers >= 95),
+    ]
+
+
+def _independent():
+    sys.path.insert(0, common.os.path.join(common.os.path.dirname(common.HERE), "tests"))
+    from independent.vn100 import IndependentVN100
+    return IndependentVN100
+
+
+def run(quick=False):
+    n = 2 if quick else RUNS
+    out = []
+    for name, options in VEHICLES:
+        out += rows_for("vnhost sim, " + name, [one(name, options, seed) for seed in range(1, n + 1)])
+    model = _independent()
+    out += rows_for("independent model, car", [one("car", {"motion": "car"}, seed, model)
+                                               for seed in range(1, max(1, n // 2) + 1)])
+    return out
+
+
+if __name__ == "__main__":
+    common.main(run)

@@ -1,0 +1,159 @@
+"""Vehicles (issue 15): a boat and a car calibrated from their own motion, valid over their envelope.
+
+A few seeded runs in virtual time; the Monte Carlo with its distributions is ``bench/vehicles.py``.
+"""
+
+import datetime
+import json
+
+import numpy as np
+import pytest
+
+from test_cli import vnhost
+from vnhost.errors import ConfigError
+from vnhost.procedure.vehicle import motion
+from vnhost.reference import BadReference, given, parse_location, resolve
+from vnhost.sim import montecarlo as mc
+from vnhost.sim.device import SimulatedVN100
+from vnhost.sim.envelope_truth import envelope_errors
+from vnhost.solver.data import Samples
+from vnhost.solver.envelope import envelope_grid, envelope_seen, fit_envelope
+
+REFERENCE = given(0.5, 60.0)          # the simulator's field
+
+
+def recorded(motion_name, seconds, seed=1, rate=40.0):
+    """Samples of the simulator's raw output along a motion, without a host (register 23 identity)."""
+    sim = SimulatedVN100({"motion": motion_name, "seed": seed})
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    rows = [sim.sample(x) for x in t]
+    data = Samples(np.array([r["mag"] for r in rows]), t, np.array([r["accel"] for r in rows]),
+                   np.array([r["gyro"] for r in rows]), units="G")
+    return sim, data
+
+
+# ---- the reference ------------------------------------------------------------------------------
+
+def test_a_reference_is_earths_field_or_refused():
+    assert given(0.48, 62.5).to_json()["source"] == "given"
+    with pytest.raises(BadReference, match="nT"):
+        given(48000, 62.5)
+    with pytest.raises(BadReference):
+        resolve(field_strength=0.5)                    # the dip goes with it
+    with pytest.raises(BadReference):
+        parse_location("north")
+    assert parse_location("47.6,-122.3") == (47.6, -122.3, 0.0)
+    assert resolve() is None
+
+
+def test_a_location_gives_the_wmm_field_offline():
+    pytest.importorskip("pygeomag")
+    from vnhost.reference import from_location
+    ref = from_location("47.6205,-122.3493,0", when=datetime.datetime(2025, 4, 2, tzinfo=datetime.timezone.utc))
+    assert ref.declination_deg == pytest.approx(15.07, abs=0.05)    # pygeomag's own example: the Space Needle
+    assert 0.5 < ref.strength_g < 0.56 and 67 < ref.dip_deg < 70 and "WMM2025" in ref.source
+
+
+def test_a_location_without_the_extra_names_it(monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "pygeomag", None)
+    from vnhost.reference import from_location
+    with pytest.raises(ConfigError, match=r"vnhost\[wmm\]"):
+        from_location("47.6,-122.3")
+
+
+# ---- the envelope fit, on data alone ------------------------------------------------------------
+
+def test_the_envelope_grid_spans_every_heading_and_the_tilts_seen():
+    rotations, tilts, yaws = envelope_grid(15.0, 7.0)
+    assert len(np.unique(np.round(np.degrees(yaws)))) == 12
+    down = rotations[:, 2, :]
+    env = envelope_seen(down)
+    assert env.roll_deg == pytest.approx(15.0, abs=0.1) and env.pitch_deg == pytest.approx(7.0, abs=0.1)
+    assert "not covered" in env.to_json()["note"]
+
+
+@pytest.mark.parametrize("name, seconds", [("boat", 150.0), ("car", 100.0)])
+def test_the_envelope_fit_meets_the_target_over_the_envelope_and_predicts_it(name, seconds):
+    sim, data = recorded(name, seconds, seed=2)
+    solution = fit_envelope(data, REFERENCE)
+    true = envelope_errors(sim.world, solution.C, solution.B, solution.envelope)
+    assert true["heading_error_worst_deg"] < 1.0 and true["heading_error_rms_deg"] < 0.4, true
+    assert solution.predicted_heading_error_deg >= true["heading_error_worst_deg"]
+    assert all(p["reason"] for p in solution.parameters.values())
+    held = [n for n, p in solution.parameters.items() if not p["estimated"]]
+    assert "C_zz" in held and "B_z" not in held        # the vertical's scale left to the prior, its offset fitted
+
+
+def test_recognition_tells_a_vehicle_from_a_hand_and_a_parked_car():
+    assert motion(recorded("car", 60.0)[1])["tilt_deg"] < 10
+    assert motion(recorded("tumble", 20.0)[1]) is not None
+    parked = motion(recorded("parked", 20.0)[1])
+    assert parked["left_deg"] + parked["right_deg"] < 1.0 and parked["tilt_deg"] < 0.5
+
+
+# ---- whole calibrations, unattended, virtual time ----------------------------------------------
+
+def _vehicle_run(name, seed):
+    run = mc.calibrate_once({"motion": name, "seed": seed}, calibrate_options={"reference": REFERENCE, "timeout": 300})
+    return run["report"], run["true"]
+
+
+@pytest.mark.parametrize("name, seed", [("boat", 3), ("car", 4)])
+def test_a_vehicle_calibrates_unattended_over_its_envelope(name, seed):
+    report, true = _vehicle_run(name, seed)
+    assert report["status"] == "passed", report["message"]
+    assert report["source"] == "host-envelope" and report["reference"]["strength_g"] == 0.5
+    envelope = report["envelope"]
+    assert envelope["roll_deg"] > 3 and "not covered" in envelope["note"]
+    over = true["over_envelope"]
+    assert over["heading_error_worst_deg"] < 1.0 and over["heading_error_rms_deg"] < 0.4, over
+    assert report["verification"]["heading_error_bound_deg"] >= over["heading_error_worst_deg"]
+    assert envelope["motion"]["left_deg"] >= 180 and envelope["motion"]["right_deg"] >= 180
+
+
+def test_a_parked_vehicle_gets_not_enough_motion_and_its_output_as_found():
+    from vnhost.device import Device
+    from vnhost.procedure.machine import Options
+    from vnhost.procedure.runner import Runner
+    import tempfile
+    with tempfile.TemporaryDirectory() as backups:
+        with Device.open("vnsim://?speed=max&motion=parked&seed=2", lock=False) as device:
+            sim = device.port.sim
+            before = [list(sim.regs[k]) for k in (23, 44, 6, 7)]
+            report = Runner(device, Options(reference=REFERENCE, timeout=30, persist=False), backups).run()
+            after = [list(sim.regs[k]) for k in (23, 44, 6, 7)]
+    assert report["status"] == "failed" and report["reason"] == "not_enough_motion"
+    assert report["solution"] is None and report["envelope"] is None
+    assert after[0] == before[0] and after[2:] == before[2:] and after[1][1] == before[1][1]
+
+
+def test_a_tumble_with_a_reference_is_not_a_vehicle():
+    run = mc.calibrate_once({"seed": 2}, calibrate_options={"reference": REFERENCE})
+    assert run["report"]["status"] == "passed" and run["report"]["envelope"] is None
+    assert run["report"]["source"] in ("host", "onboard", "onboard+gravity")
+
+
+def test_the_truth_reports_the_error_over_a_vehicles_envelope():
+    sim = SimulatedVN100({"motion": "boat"})
+    truth = sim.truth_report()
+    assert truth["over_envelope"]["envelope"]["roll_deg"] == pytest.approx(14.9, abs=0.1)
+    assert truth["over_envelope"]["heading_error_worst_deg"] < truth["heading_error_worst_deg"]
+    assert "over_envelope" not in SimulatedVN100({"motion": "tumble"}).truth_report()
+
+
+# ---- the command line ---------------------------------------------------------------------------
+
+def test_the_cli_refuses_a_field_that_is_not_earths(tmp_path):
+    result = vnhost("calibrate", "--port", "vnsim://?speed=max", "--yes", "--field-strength", "48000", "--dip", "60",
+                    "--state-dir", str(tmp_path))
+    assert result.returncode == 2 and "nT" in result.stderr
+
+
+def test_check_on_a_calibrated_car_judges_it_over_its_envelope(tmp_path):
+    result = vnhost("check", "--port", "vnsim://?speed=max&motion=car&calibrated=1", "--seconds", "60", "--json",
+                    "--field-strength", "0.5", "--dip", "60", "--state-dir", str(tmp_path))
+    report = json.loads(result.stdout)
+    assert result.returncode == 0, report["message"]
+    assert report["status"] == "healthy" and report["envelope"]["roll_deg"] < 7
+    assert report["verification"]["heading_error_bound_deg"] < 1.0
