@@ -16,6 +16,7 @@ from vnhost.reference import BadReference, given, parse_location, resolve
 from vnhost.sim import montecarlo as mc
 from vnhost.sim.device import SimulatedVN100
 from vnhost.sim.envelope_truth import envelope_errors
+from vnhost.sim.truth import effective
 from vnhost.solver.data import Samples
 from vnhost.solver.envelope import envelope_grid, envelope_seen, fit_envelope
 
@@ -120,12 +121,14 @@ def test_a_parked_vehicle_gets_not_enough_motion_and_its_output_as_found():
     with tempfile.TemporaryDirectory() as backups:
         with Device.open("vnsim://?speed=max&motion=parked&seed=2", lock=False) as device:
             sim = device.port.sim
-            before = [list(sim.regs[k]) for k in (23, 44, 6, 7)]
+            output = lambda: effective(sim.regs[23], sim.regs[44], sim.regs[47], sim.generation)
+            before, streams = output(), [list(sim.regs[k]) for k in (6, 7)]
             report = Runner(device, Options(reference=REFERENCE, timeout=30, persist=False), backups).run()
-            after = [list(sim.regs[k]) for k in (23, 44, 6, 7)]
-    assert report["status"] == "failed" and report["reason"] == "not_enough_motion"
+            after = output()
+    assert report["status"] == "failed" and report["reason"] == "not_enough_motion" and report["restored"]
     assert report["solution"] is None and report["envelope"] is None
-    assert after[0] == before[0] and after[2:] == before[2:] and after[1][1] == before[1][1]
+    assert np.allclose(after[0], before[0], atol=2e-5) and np.allclose(after[1], before[1], atol=2e-5)
+    assert [list(sim.regs[k]) for k in (6, 7)] == streams
 
 
 def test_a_tumble_with_a_reference_is_not_a_vehicle():
@@ -155,5 +158,5 @@ def test_check_on_a_calibrated_car_judges_it_over_its_envelope(tmp_path):
                     "--field-strength", "0.5", "--dip", "60", "--state-dir", str(tmp_path))
     report = json.loads(result.stdout)
     assert result.returncode == 0, report["message"]
-    assert report["status"] == "healthy" and report["envelope"]["roll_deg"] < 7
-    assert report["verification"]["heading_error_bound_deg"] < 1.0
+    assert report["status"] == "healthy" and 4 < report["envelope"]["roll_deg"] < 6   # the lean of turns out
+    assert report["verification"]["dip_spread_deg"] < 0.2 and report["reference"]["dip_deg"] == 60.0

@@ -34,8 +34,9 @@ COMPENSATED_ASYNC_TYPES = {8, 10, 13, 14}  # QMR, MAG, MAR, YMR: "mag" as compen
 POLL_INTERVAL = 0.02         # seconds between reads of register 20 when polling
 
 
-def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5, gyro_consistent=None):
-    """The check's verdict and figures for ``samples`` of the compensated output (a dict)."""
+def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5, gyro_consistent=None, bound=None):
+    """The check's verdict and figures for ``samples`` of the compensated output (a dict). ``bound``:
+    the heading bound of the metrics, where not the whole sphere's (a vehicle's envelope)."""
     from .solver.coverage import coverage
     from .solver.ellipsoid import sphere_seed
     from .solver.metrics import verify
@@ -51,6 +52,8 @@ def judge(samples, max_norm_variation=1.0, max_dip_spread=0.5, gyro_consistent=N
             "during the check".format(out["sweep_deg"], len(X), MIN_SWEEP_DEG, MIN_SAMPLES)))
         return out
     m = verify(samples, max_norm_variation=max_norm_variation, gyro_consistent=gyro_consistent)
+    if bound is not None:
+        m["heading_error_bound_deg"] = bound(m)
     out["verification"] = {k: m[k] for k in ("norm_std_pct", "norm_half_range_pct", "dip_deg", "dip_spread_deg",
                                              "heading_error_bound_deg")}
     cov = coverage(X, np.zeros(3))
@@ -122,13 +125,15 @@ def check(device, seconds=60.0, max_norm_variation=1.0, max_dip_spread=0.5, prog
     ``with_samples`` the samples too. Changes nothing. On a vehicle (``procedure.vehicle``) the
     heading bound is over the envelope its motion showed, and ``reference`` (the local field) is
     what the dip is held against."""
-    from .procedure.vehicle import check_gyro, check_over_envelope
+    from .procedure.vehicle import check_envelope, check_view
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
     samples, source = listen(device, seconds, progress)
-    out = judge(samples, max_norm_variation, max_dip_spread, check_gyro(samples))
-    out.update(check_over_envelope(samples, out["verification"], reference))
+    judged, gyro_consistent = check_view(samples, reference)    # a vehicle's: the lean of its turns out
+    envelope, bound = check_envelope(judged, reference)
+    out = judge(judged, max_norm_variation, max_dip_spread, gyro_consistent, bound)
+    out.update(envelope=envelope, reference=None if reference is None else reference.to_json())
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
                seconds=float(seconds), source=source, registers=registers)
     if out["verification"] and out["residual_hard_iron"] is not None:

@@ -81,6 +81,8 @@ def describe_report(r):
     lines = [_headline(r), r["message"], "device: " + device_outcome(r)]
     if r["source"]:
         lines.append("source: {} ({})".format(r["source"], r["source_reason"]))
+    if r.get("envelope"):
+        lines.append(describe_envelope(r["envelope"]))
     v = r["verification"]
     if v:
         label = "predicted verification" if v.get("predicted") or r["dry_run"] else "verification"
@@ -92,6 +94,12 @@ def describe_report(r):
         r["applied"], r["persisted"], r["restored"], r["backup"]))
     lines += ["note: " + n for n in (_note(n, r) for n in r["notes"]) if n]
     return "\n".join(lines)
+
+
+def describe_envelope(e):
+    """A vehicle's envelope, one line: over which attitudes the result holds."""
+    return "envelope: roll {:.1f} +- {:.1f} deg, pitch {:.1f} +- {:.1f} deg, every heading; {}".format(
+        e["roll_centre_deg"], e["roll_deg"], e["pitch_centre_deg"], e["pitch_deg"], e["note"])
 
 
 def residual_text(gauss):
@@ -109,6 +117,8 @@ def describe_check(report):
         lines.append(describe_verification(v))
     if report.get("residual_hard_iron") is not None:
         lines.append("residual hard iron: " + residual_text(report["residual_hard_iron"]))
+    if report.get("envelope"):
+        lines.append(describe_envelope(report["envelope"]))
     lines.append("samples: {} over {:.0f} s ({}); the field turned {:.0f} deg".format(
         report["samples"], report["seconds"], report["source"], report["sweep_deg"]))
     lines.append("device: unchanged (a check writes nothing)")

@@ -186,25 +186,42 @@ def vehicle_motion(data):
     return m
 
 
-def check_gyro(samples):
-    """For the health check: a vehicle's gyro judged by its turns (its vertical hardly turns, so the
-    vertical's own check cannot judge it), or None for other motion."""
-    from ..solver.envelope import gyro_agrees
-    return gyro_agrees(samples, np.zeros(3)) if vehicle_motion(samples) is not None else None
+def check_view(samples, reference=None):
+    """For the health check: (samples, gyro verdict) to judge a vehicle's output by, the lean of its
+    turns taken out of the accelerometer and its gyro judged by its turns (an envelope fit of the
+    output as it is finds both; without a reference, the field's own median strength and dip stand
+    in); the samples as they are, and None, for other motion."""
+    from ..reference import Reference
+    from ..solver.envelope import fit_envelope, without_lean
+    if vehicle_motion(samples) is None:
+        return samples, None
+    if reference is None:
+        X = np.asarray(samples.mag, float)
+        down = -np.asarray(samples.accel, float)
+        down /= np.linalg.norm(down, axis=1)[:, None]
+        sines = np.sum(X * down, axis=1) / np.linalg.norm(X, axis=1)
+        reference = Reference(float(np.median(np.linalg.norm(X, axis=1))),
+                              float(np.degrees(np.arcsin(np.median(sines)))), "measured")
+    try:
+        solution = fit_envelope(samples, reference)
+    except VnhostError:
+        return samples, None
+    return without_lean(samples, solution.velocity), solution.gyro_consistent
 
 
-def check_over_envelope(samples, verification, reference=None):
-    """For the health check of a vehicle: {"envelope": ...} and the heading bound over it (replacing
-    the whole sphere's in ``verification``); {} for other motion or no verification."""
+def check_envelope(samples, reference=None):
+    """For the health check of a vehicle (``check_view``'s samples): (its ``envelope`` for the report,
+    a function of the verification metrics giving the heading bound over it); (None, None) for
+    other motion."""
     from ..solver.envelope import envelope_bound, envelope_seen
     m = vehicle_motion(samples)
-    if m is None or not verification:
-        return {}
+    if m is None:
+        return None, None
     down = -np.asarray(samples.accel, float)
     envelope = envelope_seen(down / np.linalg.norm(down, axis=1)[:, None])
-    verification["heading_error_bound_deg"] = envelope_bound(
-        verification["norm_half_range_pct"], verification["dip_deg"], np.zeros((3, 3)), envelope,
-        None if reference is None else reference.dip_deg)
+    def bound(metrics):
+        return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], np.zeros((3, 3)), envelope,
+                              None if reference is None else reference.dip_deg)
     out = envelope.to_json()
     out["motion"] = m
-    return {"envelope": out, "reference": None if reference is None else reference.to_json()}
+    return out, bound

@@ -67,7 +67,7 @@ class Envelope:
 
     def to_json(self):
         return {"roll_deg": round(self.roll_deg, 2), "pitch_deg": round(self.pitch_deg, 2),
-                "roll_centre_deg": round(self.roll_centre_deg, 2), "pitch_centre_deg": round(self.pitch_centre_deg, 2),
+                "roll_centre_deg": round(self.roll_centre_deg, 2) + 0.0, "pitch_centre_deg": round(self.pitch_centre_deg, 2) + 0.0,
                 "headings": "all", "note": NOT_COVERED}
 
 
