@@ -22,7 +22,7 @@ import common
 from vnhost.reference import given
 from vnhost.sim import montecarlo as mc
 
-RUNS = 16                          # per vehicle of the simulator; the independent car gets half; --quick: 2
+RUNS = 20                          # per vehicle of the simulator; the independent car gets half; --quick: 2
 REFERENCE = given(0.5, 60.0)
 WORST_TARGET, RMS_TARGET = 1.0, 0.4
 VEHICLES = (("boat", {"motion": "boat"}), ("car", {"motion": "car"}))

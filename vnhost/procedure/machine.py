@@ -457,7 +457,7 @@ class Calibration:
             self._host_refusal = exc
             centre = sphere_seed(data.mag)[0] if self._centre is None else self._centre
         self._grow_coverage(data.mag, centre)
-        self._observe_vehicle(data)
+        self._observe_vehicle(data, final)
         self.events.append(("collect", "coverage"))
 
     def _grow_coverage(self, mags, centre):
@@ -685,10 +685,10 @@ class Calibration:
 
     # ---- a vehicle (procedure.vehicle: the motion recognised, the envelope fit, its verification) --
 
-    def _observe_vehicle(self, data):
+    def _observe_vehicle(self, data, final):
         reg23 = self.saved[MagCompensation]
         prior = (np.array(reg23.C), np.array(reg23.B)) if self.options.dry_run else (np.eye(3), np.zeros(3))
-        self.vehicle.observe(data, prior)
+        self.vehicle.observe(data, prior, fit=not final)   # the final fit is the solve's, on every sample
         if self.vehicle.active:
             self.predicted = self.vehicle.predicted
             self.coverage["suggestion"] = self.vehicle.advice()

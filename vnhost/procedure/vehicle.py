@@ -80,8 +80,9 @@ class VehicleRun:
         self.refusal = None
         self.predicted = math.inf
 
-    def observe(self, data, prior):
-        """New data (all collected so far, in the frame ``prior`` (C, B) is the compensation of)."""
+    def observe(self, data, prior, fit=True):
+        """New data (all collected so far, in the frame ``prior`` (C, B) is the compensation of);
+        ``fit``: fit the envelope too, once the turns are complete."""
         from ..solver.envelope import fit_envelope
         m = motion(data)
         if m is None:
@@ -91,7 +92,7 @@ class VehicleRun:
             self.excluded, self.active = True, False
         elif not self.excluded and self.reference is not None and m["left_deg"] + m["right_deg"] >= MIN_VEHICLE_TURN_DEG:
             self.active = True
-        if not self.active or not complete(m):   # no prediction can end collection before the turns are complete
+        if not (self.active and fit and complete(m)):   # nothing can end collection before the turns are complete
             return
         try:
             self.solution, self.refusal = fit_envelope(data, self.reference, prior), None

@@ -7,16 +7,19 @@ and accelerometer) and the local field as a reference (``vnhost.reference``: str
 each sample gives two equations, not one: the norm ``|C (m - B)| = F`` and the vertical component
 ``down . C (m - B) = F sin I``.
 
-The model is the full one, m_comp = C (m - B) with C any matrix near identity: the offsets B and
-the nine entries of C. Where the field's vertical part hardly changes (small tilts), C's column
-along the vertical and B do the same thing: such a column is what the data leave to the prior, and
-B is fitted. Which of the twelve the data support is decided by the full fit's own
-information test (``fit.MAX_DILUTION``): a parameter's standard deviation over what full-sphere data
-of the same size and noise (and the same two equations) would give. The worst-supported parameter
-is kept from the prior (register 23 as found) until every one left is supported; those estimated
-absorb what the kept ones leave, so a combination the data do see (an offset along the vertical
-traded against a scale) is still fitted. Every parameter is reported with its dilution and why it
-was estimated or kept.
+The model is the full one, m_comp = C (m - B) with C any matrix near identity, in twelve
+parameters that say what a vehicle's motion can show (``envelope_model``, in a frame levelled to
+the mean vertical): the offsets, the soft iron in the plane of the turns, a rotation about the
+vertical, and C's column and row along the vertical. Where the field's vertical part hardly
+changes (small tilts), C's column along the vertical and B do the same thing. Which of the twelve
+the data support is decided by the full fit's own information test (``fit.MAX_DILUTION``): a
+parameter's standard deviation over what full-sphere data of the same size and noise (and the same
+two equations) would give. Those that fail are held towards the prior (register 23 as found) by
+their plausible range, the worst first, the offsets last; the others are fitted freely and absorb
+what the held ones leave, so a combination the data do see (the vertical offset traded against the
+vertical scale) is still fitted. Every parameter is reported with its dilution and why it was
+estimated or held. The accelerometer's lean in turns is fitted and taken out (``without_lean``),
+and the gyro is judged by the field's turn (``gyro_agrees``).
 
 The heading error the solution is predicted to leave is computed over the envelope's attitudes
 (any heading, roll and pitch within the ranges seen), from the estimated parameters' covariance
@@ -40,7 +43,6 @@ from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
 
 #: the parameters of ``fit.heading_sigma_deg`` the prediction is expressed in (the fit's own: ``envelope_model``)
 HEADING_PARAMETERS = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_zz", "C_xy", "C_xz", "C_yz", "rot_x", "rot_y", "rot_z")
-NUISANCE = ("strength", "dip")
 MIN_SAMPLES = 60
 LEAN_ROUNDS = 4                  # the lean of the vertical in turns: fitted and taken out this many times at most
 LEAN_TOLERANCE = 0.1             # m/s: ... or until it changes the velocity by less than this
@@ -187,14 +189,14 @@ def _fit(samples, vert, reference, C0, B0, B_seed):
                        F * math.sin(dip)) / float(np.mean(problem.down @ (Cq @ along)))
     offsets_only = np.arange(len(model.NAMES)) >= 3
     C, B, _ = model.solve(problem, Cq, Bq, offsets_only)
-    held = np.zeros(len(model.NAMES), bool)
+    held, dilution = np.zeros(len(model.NAMES), bool), np.full(len(model.NAMES), math.inf)
     for _ in range(3):   # once held, a parameter stays held: a degenerate pair is judged where it began
         problem.renoise(C, B)
         _, J = problem.jacobian(C, B)
         H = model.marginal(J.T @ J)
         supported, judged = model.select(H, model.ideal_information(problem, C, len(problem.X), int(np.sum(trusted))),
                                          held)
-        dilution = np.where(held, dilution, judged) if np.any(held) else judged   # as judged when first held
+        dilution = np.where(held, dilution, judged)   # a held parameter's as judged when it was first held
         if np.array_equal(held, ~supported):
             break
         held = ~supported
