@@ -686,8 +686,8 @@ class Calibration:
     # ---- a vehicle (procedure.vehicle: the motion recognised, the envelope fit, its verification) --
 
     def _observe_vehicle(self, data, final):
-        reg23 = self.saved[MagCompensation]
-        prior = (np.array(reg23.C), np.array(reg23.B)) if self.options.dry_run else (np.eye(3), np.zeros(3))
+        reg23 = self.saved.get(MagCompensation)
+        prior = (np.array(reg23.C), np.array(reg23.B)) if self.options.dry_run and reg23 else (np.eye(3), np.zeros(3))
         self.vehicle.observe(data, prior, fit=not final)   # the final fit is the solve's, on every sample
         if self.vehicle.active:
             self.predicted = self.vehicle.predicted
