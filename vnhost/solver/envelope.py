@@ -44,8 +44,8 @@ from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
 #: the parameters of ``fit.heading_sigma_deg`` the prediction is expressed in (the fit's own: ``envelope_model``)
 HEADING_PARAMETERS = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_zz", "C_xy", "C_xz", "C_yz", "rot_x", "rot_y", "rot_z")
 MIN_SAMPLES = 60
-LEAN_ROUNDS = 4                  # the lean of the vertical in turns: fitted and taken out this many times at most
-LEAN_TOLERANCE = 0.1             # m/s: ... or until it changes the velocity by less than this
+LEAN_ROUNDS = 8                  # the lean of the vertical in turns: fitted and taken out this many times at most
+LEAN_TOLERANCE = 0.03            # m/s: ... or until it changes the velocity by less than this
 MIN_GYRO_TURN_DEG = 90.0         # the gyro is judged against the field's turn once it has turned this far
 ENVELOPE_PERCENTILE = 0.5        # the roll and pitch ranges seen: between these percentiles (and 100 - it)
 MIN_HALF_RANGE_DEG = 1.0         # an envelope never narrower than this (the grid's roll and pitch)
