@@ -36,8 +36,10 @@ MIN_RESIDUAL_GRID_PCT = 15.0  # coverage of the 100-cell grid for a sphere fit o
 POLL_INTERVAL = 0.02         # seconds between reads of register 20 when polling
 
 
-def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_spread=DEFAULT_MAX_DIP_SPREAD_DEG):
-    """The check's verdict and figures for ``samples`` of the compensated output (a dict)."""
+def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_spread=DEFAULT_MAX_DIP_SPREAD_DEG,
+          gyro_consistent=None, bound=None):
+    """The check's verdict and figures for ``samples`` of the compensated output (a dict). ``bound``:
+    the heading bound of the metrics, where not the whole sphere's (a vehicle's envelope)."""
     from .solver.coverage import coverage
     from .solver.ellipsoid import sphere_seed
     from .solver.metrics import verify
@@ -52,7 +54,9 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
             "over {} samples (at least {:.0f} deg and {} samples are needed); turn or drive the device "
             "during the check".format(out["sweep_deg"], len(X), MIN_SWEEP_DEG, MIN_SAMPLES)))
         return out
-    m = verify(samples, max_norm_variation=max_norm_variation)
+    m = verify(samples, max_norm_variation=max_norm_variation, gyro_consistent=gyro_consistent)
+    if bound is not None:
+        m["heading_error_bound_deg"] = bound(m)
     out["verification"] = {k: m[k] for k in ("norm_std_pct", "norm_half_range_pct", "dip_deg", "dip_spread_deg",
                                              "heading_error_bound_deg")}
     cov = coverage(X, np.zeros(3))
@@ -123,14 +127,20 @@ def _poll(device, seconds, progress):
 
 
 def check(device, seconds=60.0, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT,
-          max_dip_spread=DEFAULT_MAX_DIP_SPREAD_DEG, progress=None, with_samples=False):
+          max_dip_spread=DEFAULT_MAX_DIP_SPREAD_DEG, progress=None, with_samples=False, reference=None):
     """Run the health check on an open device; returns the report (a dict), and with
-    ``with_samples`` the samples too. Changes nothing."""
+    ``with_samples`` the samples too. Changes nothing. On a vehicle (``procedure.vehicle``) the
+    heading bound is over the envelope its motion showed, and ``reference`` (the local field) is
+    what the dip is held against."""
+    from .procedure.vehicle import check_envelope, check_view
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
     samples, source = listen(device, seconds, progress)
-    out = judge(samples, max_norm_variation, max_dip_spread)
+    judged, gyro_consistent = check_view(samples, reference)    # a vehicle's: the lean of its turns out
+    envelope, bound = check_envelope(judged, reference)
+    out = judge(judged, max_norm_variation, max_dip_spread, gyro_consistent, bound)
+    out.update(envelope=envelope, reference=None if reference is None else reference.to_json())
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
                seconds=float(seconds), source=source, registers=registers)
     return (out, samples) if with_samples else out

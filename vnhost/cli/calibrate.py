@@ -16,6 +16,7 @@ from ..procedure.journal import Journal, in_process, recover as complete
 from .common import journal, keep, open_device, state_dir_or_default, to_json
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, exits, json_option, number_option,
                       port_options, state_dir_option)
+from .reference import reference_options
 from .text import describe_report
 
 #: The one rule for a device that lacks register 3: ``info`` shows what it can and says what is
@@ -60,9 +61,10 @@ NO_SERIAL_NUMBER = ("register 3 (Serial Number) is not on this device: calibrate
 @state_dir_option
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, writable=True), default=None,
               help="Also write the JSON report here.")
+@reference_options
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
               max_predicted, no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
-              report_path):
+              report_path, reference):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
     Backs up, resets the on-board estimator, collects while the device is turned, validates,
@@ -76,7 +78,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
                       max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
-                      confirm=interactive, max_predicted=max_predicted)
+                      confirm=interactive, max_predicted=max_predicted, reference=reference)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
     state_dir = state_dir_or_default(state_dir)
     backup_dir = backup_dir or default_backup_dir(state_dir)

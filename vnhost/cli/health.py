@@ -11,6 +11,7 @@ from ..errors import NotEnoughDataError, RejectedError
 from ..history import by_serial, load, trend
 from .common import keep, log, open_device, state_dir_or_default, to_json
 from .options import MAX_SECONDS, PORT_CODES, Number, exits, json_option, number_option, port_options, state_dir_option
+from .reference import reference_options
 from .text import describe_check, describe_trend
 
 
@@ -26,7 +27,8 @@ from .text import describe_check, describe_trend
                help="Degraded past this spread of the dip angle, degrees.")
 @json_option("The report as JSON on stdout.")
 @state_dir_option
-def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, state_dir):
+@reference_options
+def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, state_dir, reference):
     """Measure the calibration in place while the device moves; change nothing.
 
     Exit 0 healthy, 65 degraded (recalibrate), 66 not enough motion to judge (a parked vehicle
@@ -41,7 +43,8 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
             progress.show(elapsed, "checking {:.0f}/{:.0f} s, {} samples, the field turned {:.0f} deg".format(
                 elapsed, seconds, len(mags), sweep_deg(mags[-2000:])))
         try:
-            report, samples = measure(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True)
+            report, samples = measure(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True,
+                                      reference=reference)
         finally:
             progress.done()
     keep(state_dir_or_default(state_dir), "check", report, samples)

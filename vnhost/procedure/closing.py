@@ -18,7 +18,8 @@ from .frames import register23, to_raw
 from .limits import (MIN_SOLVE_SAMPLES, MIN_VERIFY_GRID_PCT, MIN_VERIFY_SAMPLES, STILL_RATE, STILL_WAIT_SECONDS,
                      VERIFY_SECONDS)
 from .streams import stream_restores
-from .validation import failed_words, verification
+from .validation import failed_words, implausible, verification
+from .vehicle import VERIFY_MAX_SECONDS, VERIFY_TURN_DEG, Refusal
 
 #: Share of the progress bar verification may fill (from PROGRESS["verify"]), as its seconds pass.
 VERIFY_PROGRESS_SPAN = 19
@@ -46,6 +47,8 @@ class Closing:
                               len(raw_data), turned, MIN_SOLVE_SAMPLES, MIN_SWEEP_DEG), NotEnoughDataError)
         if reg47 is not None:
             self.onboard_raw = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
+        if self.vehicle.active:
+            return self._vehicle_solve(now, raw_data)
         if self.host is None:
             # one observability test for every source: what the host fit cannot support, the on-board
             # solution is not taken from either
@@ -77,9 +80,35 @@ class Closing:
             return self._dry_run_done(now, raw_data)
         return self._apply(now)
 
+    def _vehicle_solve(self, now, raw_data):
+        """A vehicle's solution: the envelope fit's candidates (procedure.vehicle), judged over its envelope."""
+        reg23 = self.saved[MagCompensation]
+        onboard = self.onboard_raw
+        if onboard is not None and implausible(*onboard, raw=raw_data.mag):
+            onboard = None
+        try:
+            found, best, reason, notes = self.vehicle.solve(raw_data, (np.array(reg23.C), np.array(reg23.B)),
+                                                            onboard, self.options.max_predicted)
+        except Refusal as refusal:
+            raise Failure(refusal.reason, refusal.message, refusal.kind) from None
+        self.notes.extend(notes)
+        self.host_raw = (found[0].C, found[0].B)
+        problem = implausible(*self.host_raw, raw=raw_data.mag)
+        if problem:
+            raise Failure("host_invalid", "the vehicle's envelope fit fails validation: " + problem)
+        self.candidates = found
+        self.solution, self.source, self.source_reason = (best.C, best.B), best.source, reason
+        self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
+        self.predictions = {c.source: c.predicted for c in found}
+        return self._dry_run_done(now, raw_data) if self.options.dry_run else self._apply(now)
+
     def _verification(self, data, C=None, B=None):
-        return verification(data, C, B, self.options, rotation_cov=self.rotation_cov,
-                            gyro_consistent=(self.alignment or {}).get("gyro_consistent"), planar=self.offsets_only)
+        gyro_consistent, bound = (self.alignment or {}).get("gyro_consistent"), None
+        if self.vehicle.active:   # a vehicle's vertical: the lean of its turns out, its gyro judged by its turns
+            data, gyro_consistent = self.vehicle.for_vertical(data)
+            bound = lambda m: self.vehicle.verification(m, self.rotation_cov)   # over its envelope
+        return verification(data, C, B, self.options, rotation_cov=self.rotation_cov, gyro_consistent=gyro_consistent,
+                            planar=self.offsets_only or self.vehicle.active, bound=bound)
 
     def _dry_run_done(self, now, raw_data):
         """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
@@ -129,7 +158,9 @@ class Closing:
         """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
         self._take(messages)
         elapsed = now - self._verify_start
-        if elapsed < VERIFY_SECONDS - 0.05:   # (a last listen of a few ms would not move a virtual clock)
+        more = self.vehicle.active and len(self.samples) >= 3 and self.vehicle.verify_more(self._arrays(), elapsed)
+        if elapsed < VERIFY_SECONDS - 0.05 or more:   # (a last listen of a few ms would not move a virtual clock;
+            # a vehicle's verification goes on until its fresh data have turned far enough)
             if len(self.samples) >= 3:
                 self._grow_verify_coverage(np.array([s[1] for s in self.samples], float))
             self.progress = max(self.progress, int(PROGRESS["verify"] + VERIFY_PROGRESS_SPAN *
@@ -149,7 +180,11 @@ class Closing:
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
         self.verification = v = self._verification(self._arrays())
-        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not self.offsets_only:
+        if self.vehicle.active and self.vehicle.verify_more(self._arrays(), 0.0):
+            raise Failure("verification_no_motion", "the vehicle hardly turned while verifying (less than {:.0f} deg in "
+                                                    "{:.0f} s): keep driving".format(VERIFY_TURN_DEG, VERIFY_MAX_SECONDS),
+                          NotEnoughDataError)
+        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not (self.offsets_only or self.vehicle.active):
             raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
                                                     "sphere): keep turning it".format(v["grid_filled_pct"]),
                           NotEnoughDataError)

@@ -55,6 +55,7 @@ class Options:
     interactive: bool = False
     confirm: bool = False                 # ask before persisting
     max_predicted: float = MAX_PREDICTED_DEG  # degrees: refuse to write a solution predicted to be worse
+    reference: object = None              # vnhost.reference.Reference, the local field: a vehicle's calibration needs it
 
     def __post_init__(self):
         source = str(self.source).strip().lower()

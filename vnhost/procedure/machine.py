@@ -32,6 +32,7 @@ from .phases import Collecting
 from .report import build as build_report
 from .streams import binary_pausable, stream_rate
 from .transaction import Transaction
+from .vehicle import VehicleRun
 from .validation import implausible
 
 #: The machine and, for those who import them from here as before, the contract, the limits they
@@ -60,6 +61,7 @@ class Calibration(Collecting, Closing, Transaction):
         self.alignment = None         # the written solution's alignment with gravity, for the report
         self.rotation_cov = None      # mean square error of the rotation left in the written solution
         self.seen = Coverage()        # AN012's bins and the grid's cells seen (they stay seen)
+        self.vehicle = VehicleRun(self.options.reference)   # a vehicle's motion, once recognised (procedure.vehicle)
         self.host_refusal = None      # why the last host fit was refused
         self.still_advised = False
         self.reg47_history = []       # (t, flat values)
@@ -136,6 +138,7 @@ class Calibration(Collecting, Closing, Transaction):
         self.coverage = {"bins_filled": 0, "grid_filled_pct": 0.0}
         self.predicted, self.host, self._last_fit = math.inf, None, -math.inf
         self.seen.forget()   # what was seen before the reset is not in the samples any more
+        self.vehicle = VehicleRun(self.options.reference)
 
     def _reply_handled(self, now, reply):
         """Error 12 while checking the stream: the link cannot carry the ASCII output beside the

@@ -14,7 +14,7 @@ from ..registers import (AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutp
 from .collection import completeness, enough, quick_fit, still_advice
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
-from .limits import (STREAM_SECONDS, FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES)
+from .limits import FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES, MIN_HOST_SECONDS, STREAM_SECONDS
 from .streams import stream_writes
 
 from ..registers import DeviceInfo
@@ -104,14 +104,18 @@ class Collecting:
             self._last_fit = now
             self._quick_fit()
         wait_for_onboard = self.options.source == "onboard" and not self.options.dry_run
-        if answer == "enter" or elapsed >= self.options.timeout or \
-                enough(self.coverage, self.predicted, elapsed, wait_for_onboard, self.reg47_history, now):
+        if self.vehicle.active:   # a vehicle's completion rule (procedure.vehicle)
+            done_now = self.vehicle.enough(elapsed, MIN_HOST_SECONDS)
+        else:
+            done_now = enough(self.coverage, self.predicted, elapsed, wait_for_onboard, self.reg47_history, now)
+        if answer == "enter" or elapsed >= self.options.timeout or done_now:
             if answer == "enter":
                 self.notes.append("collection ended early by the operator after {:.0f} s".format(elapsed))
             elif elapsed >= self.options.timeout:
                 self.notes.append("collection ended at the time limit ({:.0f} s)".format(self.options.timeout))
             return self._stop(now)
-        done = completeness(self.coverage, self.predicted, elapsed)
+        done = self.vehicle.completeness() if self.vehicle.active else \
+            completeness(self.coverage, self.predicted, elapsed)
         self.progress = max(self.progress, int(PROGRESS["collect"] + COLLECT_PROGRESS_SPAN * min(1.0, done)))
         return self._run([Read(CalculatedMagCal)], self._reg47_read, now)
 
@@ -165,7 +169,18 @@ class Collecting:
         if suggestion is not None:
             cov["suggestion"] = suggestion
         self.coverage = cov
+        self._observe_vehicle(data, final)
         self.events.append(("collect", "coverage"))
+
+    def _observe_vehicle(self, data, final):
+        """A vehicle's motion recognised (procedure.vehicle); once it is, its envelope fit's prediction
+        and advice stand for the whole-sphere fit's. ``data``: as fitted (raw behind a dry run's output)."""
+        reg23 = self.saved.get(MagCompensation)
+        prior = (np.array(reg23.C), np.array(reg23.B)) if self.options.dry_run and reg23 else (np.eye(3), np.zeros(3))
+        self.vehicle.observe(data, prior, fit=not final)   # the final fit is the solve's, on every sample
+        if self.vehicle.active:
+            self.predicted = self.vehicle.predicted
+            self.coverage["suggestion"] = self.vehicle.advice()
 
     def _stop(self, now):
         self._quick_fit(final=True)

@@ -49,6 +49,8 @@ def build(machine):
         "predictions": {k: round(v, 4) for k, v in m.predictions.items()},
         "alignment": m.alignment,
         "verification": m.verification,
+        "reference": m.options.reference.to_json() if m.options.reference is not None else None,
+        "envelope": m.vehicle.report(),
         "coverage": {"bins_filled": m.coverage.get("bins_filled", 0),
                      "grid_filled_pct": m.coverage.get("grid_filled_pct", 0.0)},
         "applied": bool(m.applied and passed), "persisted": m.persisted, "dry_run": m.options.dry_run,

@@ -10,6 +10,7 @@ compensated norm. ``effective`` (from the output pipeline, ``pipeline.py``) turn
 import numpy as np
 
 from ..geometry import attitude_grid, headings
+from . import envelope_truth
 from .pipeline import effective
 
 
@@ -21,8 +22,9 @@ def _grid():
 class Truth:
     """The true state of a ``World``: parameters, and errors of any compensation."""
 
-    def __init__(self, world):
+    def __init__(self, world, motion=None):
         self.world = world
+        self.motion = motion          # a vehicle's: its envelope is judged too (``envelope_truth``)
 
     @property
     def true_solution(self):
@@ -61,5 +63,6 @@ class Truth:
             "effective": {"C": C_eff.tolist(), "B": B_eff.tolist()},
         })
         out.update(self.errors(C_eff, B_eff))
+        out.update(envelope_truth.report(self.world, self.motion, C_eff, B_eff))
         return out
 
