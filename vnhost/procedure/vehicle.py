@@ -26,6 +26,7 @@ MIN_VEHICLE_TURN_DEG = 45.0     # turned this far about the vertical, in all: a 
 MIN_HEADINGS_DEG = 360.0        # every heading seen ...
 MIN_EACH_WAY_DEG = 180.0        # ... in turns both ways, each at least this far
 VEHICLE_TARGET_DEG = 1.0        # collection may stop once the envelope fit predicts this (2 sigma, worst attitude)
+QUICK_LEAN_ROUNDS = 4           # the fits while collecting take the lean of turns out up to 4 times (the final fit: 8)
 TURN_BLOCK_SECONDS = 1.0        # turning each way is summed over blocks this long
 VERIFY_TURN_DEG = 90.0          # verification's fresh data turn at least this far ...
 VERIFY_MAX_SECONDS = 120.0      # ... within this long
@@ -95,7 +96,7 @@ class VehicleRun:
         if not (self.active and fit and complete(m)):   # nothing can end collection before the turns are complete
             return
         try:
-            self.solution, self.refusal = fit_envelope(data, self.reference, prior), None
+            self.solution, self.refusal = fit_envelope(data, self.reference, prior, lean_rounds=QUICK_LEAN_ROUNDS), None
             self.predicted = self.solution.predicted_heading_error_deg
         except VnhostError as exc:
             self.solution, self.refusal, self.predicted = None, exc, math.inf

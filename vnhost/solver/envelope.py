@@ -204,14 +204,15 @@ def _fit(samples, vert, reference, C0, B0, B_seed):
     return C, B, H, held, supported, dilution, Q, trusted, problem, Q.T @ problem.u
 
 
-def fit_envelope(samples, reference, prior=None, vert=None):
+def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROUNDS):
     """The EnvelopeSolution for ``samples`` (a ``Samples`` with accelerometer, gyro and times) of a
     vehicle's motion, given a ``reference.Reference``; ``prior`` (C, B) is what the data do not
     support is kept from (register 23 as found; identity in its own output frame).
 
     The lean of the vertical in turns (``envelope_model``: a = w x u) is fitted in the vertical
     equation, then taken out of the accelerometer itself and the vertical found again, a few times:
-    the gyro's blend with the accelerometer passes only part of the lean, so one fit sees part of it."""
+    the gyro's blend with the accelerometer passes only part of the lean, so one fit sees part of it
+    (``lean_rounds`` at most: fewer for a quick look while data come in)."""
     if samples.accel is None:
         raise RejectedError("a vehicle's calibration needs the accelerometer (the vertical) beside the magnetometer")
     if len(samples) < MIN_SAMPLES:
@@ -221,7 +222,7 @@ def fit_envelope(samples, reference, prior=None, vert=None):
     _, B_seed = planar_offsets(samples, C0, B0)
     consistent = gyro_agrees(samples, B_seed)
     velocity, last = np.zeros(3), None
-    for _ in range(LEAN_ROUNDS if vert is None and samples.gyro is not None else 1):
+    for _ in range(lean_rounds if vert is None and samples.gyro is not None else 1):
         used = vert if vert is not None else find_vertical(without_lean(samples, velocity), gyro_consistent=consistent)
         fitted = _fit(samples, used, reference, C0, B0, B_seed)
         step = fitted[-1]
