@@ -18,26 +18,31 @@ The solver (numpy, pure)
     solver/             ``ellipsoid`` (the geometric fit), ``fit`` (the solution and its trust),
                         ``vertical`` and ``stillness`` (gravity's direction, still moments, the gyro
                         check), ``align`` (the rotation about gravity), ``coverage``, ``metrics``,
-                        ``data`` (sample files), ``formats`` (other tools' conventions)
+                        ``data`` (sample files), ``formats`` (other tools' conventions),
+                        ``envelope`` and ``envelope_model`` (a vehicle's fit, valid over its envelope)
+    reference           the local field (strength, dip): given, or from WMM2025
 The procedure (AN012 as a pure stepped machine, and what drives it)
     procedure/          ``contract`` (actions, Options, Failure), ``limits``, ``transaction`` (backup,
                         write, rollback), ``machine`` with ``phases``, ``collection`` and ``closing``,
                         ``streams``, ``frames``, ``validation`` (the one verdict), ``choice``,
-                        ``report``, ``apply``, ``backup``, ``journal``, ``runner`` (the I/O loop)
+                        ``report``, ``apply``, ``backup``, ``journal``, ``runner`` (the I/O loop),
+                        ``vehicle`` (a vehicle's motion recognised, its completion rule)
     check               the health check of the calibration in place
     record              raw samples recorded, registers left as they were
     history             kept reports and their trend
 The front ends
     cli/                the ``vnhost`` command: one module per command family, loaded lazily;
-                        ``text`` holds every text for a person, ``options`` the shared options
+                        ``text`` holds every text for a person, ``options`` the shared options,
+                        ``reference`` the local-field options
     ui                  progress lines, prompts and live coverage for a person at a terminal
     logs                diagnostics on stderr
     plot                pictures of any recording and its fit (the ``plot`` extra)
 The simulator
     sim/                ``device`` (``SimulatedVN100``) with ``commands``, ``wire``, ``tables``,
                         ``pipeline``, ``faults``, ``binary_output``; ``world``, ``motion``,
-                        ``estimator``, ``truth``; ``clock``, ``pty``, ``serve``, ``options``,
-                        ``profiles``, ``recording``; ``montecarlo`` (whole calibrations over variants)
+                        ``vehicles``, ``estimator``, ``truth``, ``envelope_truth``; ``clock``,
+                        ``pty``, ``serve``, ``options``, ``profiles``, ``recording``;
+                        ``montecarlo`` (whole calibrations over variants)
 """
 
 __version__ = "0.1.0"
