@@ -120,7 +120,7 @@ def test_a_parked_vehicle_gets_not_enough_motion_and_its_output_as_found():
     import tempfile
     with tempfile.TemporaryDirectory() as backups:
         with Device.open("vnsim://?speed=max&motion=parked&seed=2", lock=False) as device:
-            sim = device.port.sim
+            sim = device.serial.sim
             output = lambda: effective(sim.regs[23], sim.regs[44], sim.regs[47], sim.generation)
             before, streams = output(), [list(sim.regs[k]) for k in (6, 7)]
             report = Runner(device, Options(reference=REFERENCE, timeout=30, persist=False), backups).run()
