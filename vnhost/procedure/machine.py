@@ -4,7 +4,7 @@ The machine is stepped with the time and what arrived, and answers with the next
 actions, ``Options`` and ``Failure`` are the public contract of ``procedure.contract``; the limits
 it judges by are in ``procedure.limits``).
 
-Phases, in order: identify, backup, check (stream and field plausible), prepare (HSIOutput to
+Phases, in order: identify, backup, stream (the output carries a plausible field), prepare (HSIOutput to
 register 23 only), reset (HSIMode 2, then RUN, read back), collect (until the data say enough or
 the time is up), stop (HSIMode 0), solve (read register 47, fit on the host, validate, choose),
 apply (register 23 composed with what was there; HSIOutput register 23 only), verify (fresh data:
@@ -141,8 +141,8 @@ class Calibration(Collecting, Closing, Transaction):
         self.vehicle = VehicleRun(self.options.reference)
 
     def _reply_handled(self, now, reply):
-        """Error 12 while checking the stream: the link cannot carry the ASCII output beside the
-        binary outputs, so those are paused (and restored after) and the check starts again."""
+        """Error 12 in the stream phase: the link cannot carry the ASCII output beside the binary
+        outputs, so those are paused (and restored after) and the phase starts again."""
         if isinstance(reply, DeviceError) and reply.code == 12 and self.phase == "stream" and \
                 not self.binary_paused and binary_pausable(self.saved):
             self.binary_paused = True

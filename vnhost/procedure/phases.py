@@ -1,23 +1,22 @@
-"""The calibration machine's first phases: identify, check, prepare, reset, collect, stop.
+"""The calibration machine's first phases: identify, stream, prepare, reset, collect, stop.
 
 A mixin of ``machine.Calibration`` (whose ``__init__`` holds all the state): each method is one
 phase's entry or the handler of what a phase asked for, and hands on through ``_enter``, ``_run``
-and ``_wait``; the backup between identify and check is ``transaction``'s. What these phases judge by is pure and lives elsewhere: the output listened to in
-``streams``, the completion rule and the coverage in ``collection``, the limits in ``limits``.
+and ``_wait``; the backup between identify and stream is ``transaction``'s. What these phases
+judge by is pure and lives elsewhere: the output listened to in ``streams``, the completion rule
+and the coverage in ``collection`` (a vehicle's in ``vehicle``), the limits in ``limits``.
 """
 
 import numpy as np
 
 from ..errors import NoDeviceError
-from ..registers import (AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput, MagCalControl, MagCompensation,
-                         firmware_generation)
+from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
+                         MagCompensation, firmware_generation)
 from .collection import completeness, enough, quick_fit, still_advice
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
 from .limits import FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES, MIN_HOST_SECONDS, STREAM_SECONDS
 from .streams import stream_writes
-
-from ..registers import DeviceInfo
 
 #: Share of the progress bar collection may fill (from PROGRESS["collect"]), as it completes.
 COLLECT_PROGRESS_SPAN = 45
