@@ -67,12 +67,11 @@ class Closing:
         self.candidates, notes = candidates(self.host, self.host_raw, self.onboard_raw, raw_data)
         self.alignment = alignment_report(self.host.alignment, self.host.model == 12)
         self.notes.extend(notes)
-        best, self.source, self.source_reason = decide(self.candidates, self.options.source)
+        best, source, reason = decide(self.candidates, self.options.source)
         if best is None:
-            raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid", self.source_reason)
-        self.solution = (best.C, best.B)
-        self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
-        self.predictions = {c.source: c.predicted for c in self.candidates}
+            self.source, self.source_reason = source, reason
+            raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid", reason)
+        self._chosen(best, source, reason)
         if best.predicted > self.options.max_predicted:
             raise Failure("heading_uncertain", uncertain(best, self.alignment, self.options.max_predicted),
                           NotEnoughDataError)
@@ -97,10 +96,14 @@ class Closing:
         if problem:
             raise Failure("host_invalid", "the vehicle's envelope fit fails validation: " + problem)
         self.candidates = found
-        self.solution, self.source, self.source_reason = (best.C, best.B), best.source, reason
-        self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
-        self.predictions = {c.source: c.predicted for c in found}
+        self._chosen(best, best.source, reason)
         return self._dry_run_done(now, raw_data) if self.options.dry_run else self._apply(now)
+
+    def _chosen(self, best, source, reason):
+        """The candidate ``best`` (of ``self.candidates``) becomes the solution to write."""
+        self.solution, self.source, self.source_reason = (best.C, best.B), source, reason
+        self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
+        self.predictions = {c.source: c.predicted for c in self.candidates}
 
     def _verification(self, data, C=None, B=None):
         gyro_consistent, bound = (self.alignment or {}).get("gyro_consistent"), None
@@ -159,14 +162,16 @@ class Closing:
         self._take(messages)
         elapsed = now - self._verify_start
         more = self.vehicle.active and len(self.samples) >= 3 and self.vehicle.verify_more(self._arrays(), elapsed)
-        if elapsed < VERIFY_SECONDS - 0.05 or more:   # (a last listen of a few ms would not move a virtual clock;
-            # a vehicle's verification goes on until its fresh data have turned far enough)
+        # (a last listen of a few ms would not move a virtual clock; a vehicle's verification goes on,
+        # a second at a time, until its fresh data have turned far enough)
+        if elapsed < VERIFY_SECONDS - 0.05 or more:
             if len(self.samples) >= 3:
                 self._grow_verify_coverage(np.array([s[1] for s in self.samples], float))
             self.progress = max(self.progress, int(PROGRESS["verify"] + VERIFY_PROGRESS_SPAN *
                                                    min(1.0, elapsed / VERIFY_SECONDS)))
             self.events.append(("verify", "coverage"))
-            return self._wait(Listen(max(0.1, min(1.0, VERIFY_SECONDS - elapsed))), self._verifying)
+            left = VERIFY_SECONDS - elapsed
+            return self._wait(Listen(max(0.1, min(1.0, left)) if left > 0.05 else 1.0), self._verifying)
         return self._verified(now)
 
     def _grow_verify_coverage(self, X):
@@ -179,8 +184,9 @@ class Closing:
         self._take(messages)
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
-        self.verification = v = self._verification(self._arrays())
-        if self.vehicle.active and self.vehicle.verify_more(self._arrays(), 0.0):
+        data = self._arrays()
+        self.verification = v = self._verification(data)
+        if self.vehicle.active and not self.vehicle.verify_turned(data):
             raise Failure("verification_no_motion", "the vehicle hardly turned while verifying (less than {:.0f} deg in "
                                                     "{:.0f} s): keep driving".format(VERIFY_TURN_DEG, VERIFY_MAX_SECONDS),
                           NotEnoughDataError)

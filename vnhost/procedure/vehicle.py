@@ -165,11 +165,14 @@ class VehicleRun:
             return data, None
         return without_lean(data, self.solution.velocity), self.solution.gyro_consistent
 
-    def verify_more(self, data, elapsed):
-        """Whether verification should go on: the fresh data have not turned far enough yet."""
+    def verify_turned(self, data):
+        """Whether verification's fresh ``data`` have turned far enough (VERIFY_TURN_DEG, both ways together)."""
         m = motion(data)
-        turned = 0.0 if m is None else m["left_deg"] + m["right_deg"]
-        return turned < VERIFY_TURN_DEG and elapsed < VERIFY_MAX_SECONDS
+        return m is not None and m["left_deg"] + m["right_deg"] >= VERIFY_TURN_DEG
+
+    def verify_more(self, data, elapsed):
+        """Whether verification should go on: the fresh data have not turned far enough yet, and may still."""
+        return elapsed < VERIFY_MAX_SECONDS and not self.verify_turned(data)
 
     def report(self):
         """The report's ``envelope``: None unless the run was a vehicle's."""
