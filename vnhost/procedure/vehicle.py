@@ -44,14 +44,12 @@ class Refusal(Exception):
 def motion(data):
     """{"tilt_deg", "left_deg", "right_deg", "headings_deg"} of ``data`` (Samples with accelerometer,
     gyro and times), or None without them. Left is a turn to port (counter-clockwise seen from above)."""
+    from ..solver.stillness import accel_down, turn_rate, unit
     if data.accel is None or data.gyro is None or data.t is None or len(data) < 3:
         return None
-    down = -np.asarray(data.accel, float)
-    down /= np.linalg.norm(down, axis=1)[:, None]
-    mean = down.mean(axis=0)
-    mean /= np.linalg.norm(mean)
-    tilt = np.degrees(np.arccos(np.clip(down @ mean, -1.0, 1.0)))
-    turn = np.degrees(np.sum(np.asarray(data.gyro, float)[1:] * down[1:], axis=1) * np.diff(data.t))
+    down = accel_down(data.accel)
+    tilt = np.degrees(np.arccos(np.clip(down @ unit(down.mean(axis=0)), -1.0, 1.0)))
+    turn = np.degrees(turn_rate(np.asarray(data.gyro, float)[1:], down[1:]) * np.diff(data.t))
     heading = np.concatenate([[0.0], np.cumsum(turn)])
     # each way in whole seconds, so that the gyro's noise does not add up as turning
     second = np.floor((data.t[1:] - data.t[0]) / TURN_BLOCK_SECONDS).astype(int)
@@ -198,12 +196,12 @@ def check_view(samples, reference=None):
     in); the samples as they are, and None, for other motion."""
     from ..reference import Reference
     from ..solver.envelope import fit_envelope, without_lean
+    from ..solver.stillness import accel_down
     if vehicle_motion(samples) is None:
         return samples, None
     if reference is None:
         X = np.asarray(samples.mag, float)
-        down = -np.asarray(samples.accel, float)
-        down /= np.linalg.norm(down, axis=1)[:, None]
+        down = accel_down(samples.accel)
         sines = np.sum(X * down, axis=1) / np.linalg.norm(X, axis=1)
         reference = Reference(float(np.median(np.linalg.norm(X, axis=1))),
                               float(np.degrees(np.arcsin(np.median(sines)))), "measured")
@@ -219,11 +217,11 @@ def check_envelope(samples, reference=None):
     a function of the verification metrics giving the heading bound over it); (None, None) for
     other motion."""
     from ..solver.envelope import envelope_bound, envelope_seen
+    from ..solver.stillness import accel_down
     m = vehicle_motion(samples)
     if m is None:
         return None, None
-    down = -np.asarray(samples.accel, float)
-    envelope = envelope_seen(down / np.linalg.norm(down, axis=1)[:, None])
+    envelope = envelope_seen(accel_down(samples.accel))
     def bound(metrics):
         return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], np.zeros((3, 3)), envelope,
                               None if reference is None else reference.dip_deg)

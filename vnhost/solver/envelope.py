@@ -39,6 +39,7 @@ from ..geometry import matrix_from_ypr
 from .fit import DEFAULT_DIP_DEG, MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
 from . import envelope_model as model
 from .data import Samples
+from .stillness import accel_down, turn_rate
 from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
 
 #: the parameters of ``fit.heading_sigma_deg`` the prediction is expressed in (the fit's own: ``envelope_model``)
@@ -138,8 +139,7 @@ def gyro_agrees(samples, centre):
     judge its gyro; its heading turns, and the field turns the other way about the vertical."""
     if samples.gyro is None or samples.t is None or len(samples) < MIN_SAMPLES:
         return None
-    down = -np.asarray(samples.accel, float)
-    down /= np.linalg.norm(down, axis=1)[:, None]
+    down = accel_down(samples.accel)
     h = np.asarray(samples.mag, float) - centre
     h -= np.sum(h * down, axis=1)[:, None] * down
     axis = np.mean(down, axis=0)
@@ -147,7 +147,7 @@ def gyro_agrees(samples, centre):
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(axis, e1)
     field_turn = np.diff(np.unwrap(np.arctan2(h @ e2, h @ e1)))
-    gyro_turn = np.sum(np.asarray(samples.gyro, float)[1:] * down[1:], axis=1) * np.diff(samples.t)
+    gyro_turn = turn_rate(np.asarray(samples.gyro, float)[1:], down[1:]) * np.diff(samples.t)
     if np.sum(np.abs(gyro_turn)) < math.radians(MIN_GYRO_TURN_DEG):
         return None
     scale = -float(field_turn @ gyro_turn) / float(gyro_turn @ gyro_turn)   # the field's turn is the noisier
@@ -160,8 +160,8 @@ def without_lean(samples, velocity):
     if not np.any(velocity):
         return samples
     accel = np.asarray(samples.accel, float)
-    down = -accel / np.linalg.norm(accel, axis=1)[:, None]
-    turn = np.sum(np.asarray(samples.gyro, float) * down, axis=1)[:, None] * down
+    down = accel_down(accel)
+    turn = turn_rate(samples.gyro, down)[:, None] * down
     return Samples(samples.mag, samples.t, accel - np.cross(turn, velocity), samples.gyro, samples.units)
 
 
@@ -178,7 +178,7 @@ def _fit(samples, vert, reference, C0, B0, B_seed):
     down = vert.down[trusted] @ Q.T
     turn = None
     if samples.gyro is not None:   # the rate about the vertical, for the lean of the vertical in turns
-        turn = np.sum(np.asarray(samples.gyro, float)[trusted] @ Q.T * down, axis=1)[:, None] * down
+        turn = turn_rate(np.asarray(samples.gyro, float)[trusted] @ Q.T, down)[:, None] * down
     problem = model.Problem(np.asarray(samples.mag, float) @ Q.T, trusted, down, F * math.cos(dip) * vert.sigma[trusted],
                             max(1.0, vert.correlation_seconds / max(dt, 1e-3)), F, dip, turn)
     Cq, Bq = Q @ C0 @ Q.T, Q @ B_seed

@@ -27,6 +27,16 @@ def unit(v):
     return v / np.linalg.norm(v, axis=-1)[..., None]
 
 
+def accel_down(accel):
+    """Gravity's direction in the sensor frame at each sample, from the accelerometer alone (unit rows)."""
+    return unit(-np.asarray(accel, float))
+
+
+def turn_rate(gyro, down):
+    """The angular rate (rad/s) about the vertical ``down`` at each sample."""
+    return np.sum(np.asarray(gyro, float) * down, axis=1)
+
+
 def runs(mask):
     """(start, end) index pairs of the runs of True in ``mask`` (end exclusive)."""
     edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
@@ -45,7 +55,7 @@ def still_mask(t, accel, gyro=None, gyro_ok=False):
         return calm
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.025
     half = max(1, int(round(STILL_MIN_SECONDS / dt / 2)))
-    d = unit(-accel)
+    d = accel_down(accel)
     far = np.ones(len(d), bool)          # the accelerometer turned across the window centred on a sample
     if 2 * half < len(d):
         angle = np.degrees(np.arccos(np.clip(np.sum(d[2 * half:] * d[:-2 * half], axis=1), -1, 1)))
@@ -62,7 +72,7 @@ def check_gyro(t, accel, gyro):
     """(scale, windows): the gain that best maps the gyro's predicted turn of the vertical onto the
     accelerometer's, over windows in which the vertical turned about GYRO_CHECK_TURN_DEG; scale
     None where fewer than MIN_CHECK_WINDOWS windows turned."""
-    d = unit(-accel)
+    d = accel_down(accel)
     n = len(d)
     dt = np.diff(t)
     lag = 1

@@ -28,8 +28,9 @@ from typing import Optional
 
 import numpy as np
 
-from .stillness import (ACCEL_NOISE_FLOOR, GYRO_SCALE_TOLERANCE, STILL_ACCEL, STILL_MIN_SECONDS, check_gyro,
-                        gyro_diagnosis, runs as _runs, still_mask, still_sigma as _still_sigma, unit as _unit)
+from .stillness import (ACCEL_NOISE_FLOOR, GYRO_SCALE_TOLERANCE, STILL_ACCEL, STILL_MIN_SECONDS, accel_down,
+                        check_gyro, gyro_diagnosis, runs as _runs, still_mask, still_sigma as _still_sigma,
+                        unit as _unit)
 
 FILTER_SECONDS = 8.0            # how slowly the accelerometer corrects the gyro-carried vertical
 STILL_SECONDS = 0.5             # ... while the device is still: it snaps to the accelerometer
@@ -275,7 +276,7 @@ def vertical(samples, gyro_consistent=None):
     ``gyro_consistent``: what an earlier check of the same device found, used where these samples
     turned too little for a check of their own."""
     accel = np.asarray(samples.accel, float)
-    raw = _unit(-accel)
+    raw = accel_down(accel)
     t = samples.t
     timed = t is not None and len(t) > 2 and bool(np.all(np.diff(t) > 0))
     notes = []
