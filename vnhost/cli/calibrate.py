@@ -12,8 +12,8 @@ import click
 from ..device import Device
 from ..errors import ProtocolError, RejectedError
 from ..procedure.backup import default_backup_dir
-from ..procedure.journal import Journal, in_process, recover as complete
-from .common import journal, keep, open_device, state_dir_or_default, to_json
+from ..procedure.journal import Journal, in_process, recover as complete, state_dir as resolve_state_dir
+from .common import journal, keep, open_device, to_json
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, exits, json_option, number_option,
                       port_options, state_dir_option)
 from .reference import reference_options
@@ -80,7 +80,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
                       confirm=interactive, max_predicted=max_predicted, reference=reference)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
-    state_dir = state_dir_or_default(state_dir)
+    state_dir = resolve_state_dir(state_dir)
     backup_dir = backup_dir or default_backup_dir(state_dir)
     with open_device(port, baud, state_dir) as device:
         if device.info.serial_number is None:

@@ -12,7 +12,7 @@ import click
 
 from ..device import Device
 from ..errors import VnhostError
-from ..history import default_state_dir, save
+from ..history import save
 from ..procedure.journal import Journal, recover
 from .options import from_env
 
@@ -21,10 +21,6 @@ log = logging.getLogger("vnhost")
 
 def to_json(value, indent=2):
     return json.dumps(value, indent=indent)
-
-
-def state_dir_or_default(value):
-    return value or default_state_dir()
 
 
 def keep(state_dir, kind, report, samples):

@@ -9,7 +9,8 @@ import click
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..history import by_serial, load, trend
-from .common import keep, log, open_device, state_dir_or_default, to_json
+from ..procedure.journal import state_dir as resolve_state_dir
+from .common import keep, log, open_device, to_json
 from .options import MAX_SECONDS, PORT_CODES, Number, exits, json_option, number_option, port_options, state_dir_option
 from .reference import reference_options
 from .text import describe_check, describe_trend
@@ -47,7 +48,7 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
                                       reference=reference)
         finally:
             progress.done()
-    keep(state_dir_or_default(state_dir), "check", report, samples)
+    keep(resolve_state_dir(state_dir), "check", report, samples)
     click.echo(to_json(report) if as_json else describe_check(report))
     if report["status"] == "degraded":
         raise RejectedError(report["message"])
@@ -64,7 +65,7 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
 @json_option("The rows as JSON on stdout.")
 def history(state_dir, serial, last, as_json):
     """The trend of hard iron, norm spread and heading bound per sensor, with drift flagged."""
-    state_dir = state_dir_or_default(state_dir)
+    state_dir = resolve_state_dir(state_dir)
     groups = {s: trend(records) for s, records in by_serial(load(state_dir, serial)).items()}
     if as_json:
         click.echo(to_json({s: rows[-last:] for s, rows in groups.items()}))

@@ -105,7 +105,8 @@ def verify(path, solution, max_norm_variation, as_json):
             result["norm_half_range_pct"], max_norm_variation))
 
 
-@exits(65, 66, 78, e65="the file is not a recording (nothing in it is usable)", e66="the file keeps too few samples to draw",
+@exits(65, 66, 78, e65="the file is not a recording (nothing in it is usable)",
+       e66="the file keeps too few samples to draw",
        e78="bad configuration (matplotlib missing: pip install 'vnhost[plot]')")
 @click.command()
 @click.argument("path", metavar="FILE_OR_REPORT", type=click.Path(exists=True, dir_okay=False))
