@@ -58,11 +58,6 @@ class Device:
         serial.timeout = POLL
 
     @property
-    def url(self):
-        """The older name of ``port``."""
-        return self.port
-
-    @property
     def async_messages(self):
         """The queue of asynchronous messages (AsyncMessage, or binary ones), oldest first."""
         return self.inbox.messages

@@ -227,7 +227,7 @@ class Runner:
 
     def _replugged(self, exc):
         d, m = self.device, self.machine
-        path = self.port or d.url
+        path = self.port or d.port
         if not path or self.replug_grace <= 0 or m.info is None:
             return False
         log.warning("the port failed (%s); trying to open %s again for %.0f s", exc, path, self.replug_grace)
