@@ -46,7 +46,9 @@ from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
 HEADING_PARAMETERS = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_zz", "C_xy", "C_xz", "C_yz", "rot_x", "rot_y", "rot_z")
 MIN_SAMPLES = 60
 LEAN_ROUNDS = 8                  # the lean of the vertical in turns: fitted and taken out this many times at most
-LEAN_TOLERANCE = 0.03            # m/s: ... or until it changes the velocity by less than this
+LEAN_TOLERANCE = 0.03            # m/s: ... or until it changes the velocity by less than this,
+LEAN_SIGNIFICANCE = 2.0          # ... or by less than this many of the fit's sigmas (noise, not lean)
+MAX_SECANT = 5.0                 # the next round's velocity goes at most this far along the last change
 MIN_GYRO_TURN_DEG = 90.0         # the gyro is judged against the field's turn once it has turned this far
 ENVELOPE_PERCENTILE = 0.5        # the roll and pitch ranges seen: between these percentiles (and 100 - it)
 MIN_HALF_RANGE_DEG = 1.0         # an envelope never narrower than this (the grid's roll and pitch)
@@ -167,7 +169,8 @@ def without_lean(samples, velocity):
 
 def _fit(samples, vert, reference, C0, B0, B_seed):
     """One envelope fit with a given vertical: (C, B, H, held, supported, dilution, Q, trusted,
-    problem, velocity found in the sensor frame), C and B in the levelled frame Q."""
+    problem, whether the lean found is more than noise, the velocity found in the sensor frame), C
+    and B in the levelled frame Q."""
     trusted = vert.trusted & np.isfinite(vert.sigma)
     if np.sum(trusted) < MIN_SAMPLES:
         raise RejectedError("the vertical could not be tracked ({} trusted samples): a vehicle's calibration needs "
@@ -193,7 +196,8 @@ def _fit(samples, vert, reference, C0, B0, B_seed):
     for _ in range(3):   # once held, a parameter stays held: a degenerate pair is judged where it began
         problem.renoise(C, B)
         _, J = problem.jacobian(C, B)
-        H = model.marginal(J.T @ J)
+        JtJ = J.T @ J
+        H = model.marginal(JtJ)
         supported, judged = model.select(H, model.ideal_information(problem, C, len(problem.X), int(np.sum(trusted))),
                                          held)
         dilution = np.where(held, dilution, judged)   # a held parameter's as judged when it was first held
@@ -201,7 +205,8 @@ def _fit(samples, vert, reference, C0, B0, B_seed):
             break
         held = ~supported
         C, B, _ = model.solve(problem, Cq, Bq + (Q @ (B0 - B_seed)) * held[:3], held)
-    return C, B, H, held, supported, dilution, Q, trusted, problem, Q.T @ problem.u
+    lean = bool(np.any(np.abs(problem.u[:2]) > LEAN_SIGNIFICANCE * model.velocity_sigma(JtJ, held)))
+    return C, B, H, held, supported, dilution, Q, trusted, problem, lean, Q.T @ problem.u
 
 
 def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROUNDS):
@@ -221,18 +226,27 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     C0, B0 = (np.eye(3), np.zeros(3)) if prior is None else (np.asarray(prior[0], float), np.asarray(prior[1], float))
     _, B_seed = planar_offsets(samples, C0, B0)
     consistent = gyro_agrees(samples, B_seed)
-    velocity, last = np.zeros(3), None
+    velocity, previous, best = np.zeros(3), None, None
     for _ in range(lean_rounds if vert is None and samples.gyro is not None else 1):
         used = vert if vert is not None else find_vertical(without_lean(samples, velocity), gyro_consistent=consistent)
         fitted = _fit(samples, used, reference, C0, B0, B_seed)
-        step = fitted[-1]
-        if np.linalg.norm(step) < LEAN_TOLERANCE:
+        step = fitted[-1]                # the lean still seen with ``velocity`` taken out: none at the answer
+        if previous is not None and np.linalg.norm(step) >= np.linalg.norm(previous[1]):
+            break                        # no nearer: the vertical's own choices change with it (noise, not lean)
+        best = (fitted, velocity)
+        if np.linalg.norm(step) < LEAN_TOLERANCE or not fitted[-2]:
             break
-        # each round sees a like part of what is left (the blend's share of the lean): the rest of
-        # the geometric series is added at once
-        ratio = float(step @ last) / float(last @ last) if last is not None and last @ last > 0 else 0.0
-        velocity, last = velocity + step / (1.0 - ratio if 0.0 < ratio < 0.8 else 1.0), step
-    C, B, H, held, supported, dilution, Q, trusted, problem, _ = fitted
+        following = velocity + step
+        if previous is not None:
+            # the secant through the last two rounds: each sees a like share of the lean left (the
+            # blend's), and a step that turned back has passed the answer
+            dv, df = velocity - previous[0], step - previous[1]
+            t = -float(previous[1] @ df) / float(df @ df) if df @ df > 0 else 0.0
+            if 0.0 < t <= MAX_SECANT:
+                following = previous[0] + t * dv
+        previous, velocity = (velocity, step), following
+    fitted, velocity = best
+    C, B, H, held, supported, dilution, Q, trusted, problem, _, _ = fitted
     F = reference.strength_g
     cov = model.covariance(H, held, (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg)))
     C_body, B_body = Q.T @ C @ Q, Q.T @ B

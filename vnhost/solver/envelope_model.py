@@ -12,9 +12,16 @@ its z axis (``levelling``): there the parameters mean what a vehicle's motion ca
   part hardly changes, so this column does what B does: only the tilts tell them apart;
 - ``C_zx``, ``C_zy``: C's row along the vertical, seen by the vertical equation as the heading turns.
 
-The residuals, weighted: ``|C (m - B)| - F`` for every sample (the magnetometer's noise) and
-``down . C (m - B) - F sin I`` for those with a trusted vertical (the noise, and the tilt error
-counted once per correlation time). A vehicle in a turn accelerates towards the turn's centre, and
+The residuals: ``|C (m - B)| - F`` for every sample and ``down . C (m - B) - F sin I`` for those
+with a trusted vertical. Both carry the same magnetometer noise n, as C passes it on (``U . C n`` and
+``down . C n``: correlated as the field's dip makes them), and the vertical one the tilt error too,
+counted once per correlation time; each sample's pair is whitened by that 2 x 2 covariance. The
+covariance depends on C, and the whitening is differentiated with the residuals (Sampson's
+distance, the approximated maximum likelihood): weighted at a fixed C, the fit could lower its cost
+by turning C where the noise enters, the bias of errors in variables. On a ring of headings at small
+tilts, where a combination of the vertical terms hardly changes the fit, that bias reached 5 to 8
+of the fit's own sigmas and more than a degree of heading on a device model we did not write.
+A vehicle in a turn accelerates towards the turn's centre, and
 over a turn the accelerometer's vertical leans with it: ``a = w x u``, w the turn rate about the
 vertical and u the velocity in the sensor frame (constant: a vehicle goes where it points, level).
 Two columns ``u_x``, ``u_y`` (m/s, levelled: along the vertical u would not lean it, and cannot be
@@ -75,7 +82,9 @@ def direction(name, C):
 
 
 class Problem:
-    """The weighted residuals and their Jacobian (NAMES, then strength and dip) at (C, B)."""
+    """The whitened residuals and their Jacobian (NAMES, then u, strength and dip) at (C, B).
+    ``sigma_n`` is the magnetometer's noise (Gauss, per axis); ``tilt`` the trusted rows' tilt error
+    in Gauss (F cos I times the tilt's sigma)."""
 
     def __init__(self, X, trusted, down, tilt, per_look, F, dip, turn=None):
         self.X, self.trusted, self.down, self.F, self.dip = X, trusted, down, F, dip
@@ -85,33 +94,68 @@ class Problem:
         self.renoise(None, None)
 
     def renoise(self, C, B, noise=None):
-        """The magnetometer's noise from the norm's residuals at (C, B) (or as given)."""
-        if noise is None:
-            noise = 1e-3 if C is None else max(float(np.std(np.linalg.norm((self.X - B) @ C.T, axis=1) - self.F)), 1e-5)
-        self.sigma_n = noise
-        self.sigma_v = np.sqrt(noise ** 2 + self.tilt ** 2 * self.per_look)
+        """The magnetometer's noise from the norm's residuals at (C, B) (or as given): each residual
+        over the gain by which C passes the noise to it."""
+        if noise is None and C is not None:
+            Z = (self.X - B) @ C.T
+            n = np.linalg.norm(Z, axis=1)
+            noise = float(np.std((n - self.F) / np.linalg.norm((Z / n[:, None]) @ C, axis=1)))
+        self.sigma_n = max(noise, 1e-5) if noise is not None else 1e-3
+
+    def _noise(self, Z, n, C):
+        """What whitens each sample's pair at (Z = C (m - B), n = |Z|, C): the noise's gains
+        (r1 = gu . n, r2 = gd . n) and the pair's covariance."""
+        U, t, s2 = Z / n[:, None], self.trusted, self.sigma_n ** 2
+        gu, gd = U @ C, self.down @ C
+        a11, a12 = s2 * _dot(gu, gu), s2 * _dot(gu[t], gd)
+        k = a12 / a11[t]
+        rest = s2 * _dot(gd, gd) + self.tilt ** 2 * self.per_look - a12 * k
+        return U, gu, gd, a11, a12, k, rest
+
+    def _whitening_change(self, noise, n, C, dz, dC):
+        """The change of (a, k, e) (the whitened pair is a r1 and e (r2 - k r1)) along a parameter
+        that changes Z by ``dz`` and C (at ``C``) by ``dC``."""
+        U, gu, gd, a11, a12, k, rest = noise
+        t, s2 = self.trusted, self.sigma_n ** 2
+        dU = (dz - U * _dot(U, dz)[:, None]) / n[:, None]
+        dgu, dgd = U @ dC + dU @ C, self.down @ dC
+        d11 = 2.0 * s2 * _dot(gu, dgu)
+        d12 = s2 * (_dot(dgu[t], gd) + _dot(gu[t], dgd))
+        dk = (d12 - k * d11[t]) / a11[t]
+        drest = 2.0 * s2 * _dot(gd, dgd) - d12 * k - a12 * dk
+        return -0.5 * d11 / a11 ** 1.5, dk, -0.5 * drest / rest ** 1.5
 
     def jacobian(self, C, B):
         Y = self.X - B
         Z = Y @ C.T
-        n = np.linalg.norm(Z, axis=1)
-        U = Z / n[:, None]
-        Zv, sI, cI = Z[self.trusted], math.sin(self.dip), math.cos(self.dip)
-        lean = np.cross(Zv - np.sum(Zv * self.down, axis=1)[:, None] * self.down, self.turn) / GRAVITY
-        r = np.concatenate([(n - self.F) / self.sigma_n,
-                            (np.sum(Zv * self.down, axis=1) + lean @ self.u - self.F * sI) / self.sigma_v])
+        n = np.sqrt(_dot(Z, Z))
+        t, Zv, sI, cI = self.trusted, Z[self.trusted], math.sin(self.dip), math.cos(self.dip)
+        lean = np.cross(Zv - _dot(Zv, self.down)[:, None] * self.down, self.turn) / GRAVITY
+        r1, r2 = n - self.F, _dot(Zv, self.down) + lean @ self.u - self.F * sI
+        noise = self._noise(Z, n, C)
+        U, a, k, e = noise[0], 1.0 / np.sqrt(noise[3]), noise[5], 1.0 / np.sqrt(noise[6])
+        def whiten(j1, j2):
+            return np.concatenate([a * j1, e * (j2 - k * j1[t])])
         columns = []
         for name in NAMES:
             dB, dC = direction(name, C)
             dz = Y @ dC.T - C @ dB
-            columns.append(np.concatenate([np.sum(U * dz, axis=1) / self.sigma_n,
-                                           np.sum(self.down * dz[self.trusted], axis=1) / self.sigma_v]))
-        for k in range(len(MOTION)):
-            columns.append(np.concatenate([np.zeros(len(n)), lean[:, k] / self.sigma_v]))
+            da, dk, de = self._whitening_change(noise, n, C, dz, dC)
+            dv = dz[t]
+            dlean = np.cross(dv - _dot(dv, self.down)[:, None] * self.down, self.turn) / GRAVITY
+            columns.append(whiten(_dot(U, dz), _dot(self.down, dv) + dlean @ self.u) +
+                           np.concatenate([da * r1, de * (r2 - k * r1[t]) - e * dk * r1[t]]))
+        for j in range(len(MOTION)):
+            columns.append(whiten(np.zeros(len(n)), lean[:, j]))
         ones = np.ones(len(Zv))
-        columns.append(np.concatenate([-np.ones(len(n)) / self.sigma_n, -sI * ones / self.sigma_v]))
-        columns.append(np.concatenate([np.zeros(len(n)), -self.F * cI * ones / self.sigma_v]))
-        return r, np.column_stack(columns)
+        columns.append(whiten(-np.ones(len(n)), -sI * ones))
+        columns.append(whiten(np.zeros(len(n)), -self.F * cI * ones))
+        return whiten(r1, r2), np.column_stack(columns)
+
+
+def _dot(a, b):
+    """Row by row dot products of two N x 3 arrays."""
+    return np.einsum("ij,ij->i", a, b)
 
 
 def _step(problem, C, B, p, delta):
@@ -163,6 +207,14 @@ def marginal(H):
     Hmm = H[k:k + m, k:k + m] + np.eye(m) / VELOCITY_RANGE ** 2
     Hkm = H[np.ix_(keep, np.arange(k, k + m))]
     return H[np.ix_(keep, keep)] - Hkm @ np.linalg.solve(Hmm, Hkm.T)
+
+
+def velocity_sigma(JtJ, held):
+    """The velocity's standard deviation (m/s, each levelled axis) with the twelve fitted beside it,
+    from the information ``JtJ`` of every column (``Problem.jacobian``'s)."""
+    k, m = len(NAMES), len(MOTION)
+    prior = np.concatenate([np.where(held, 1.0, 1.0 / LOOSE ** 2) / PRIOR_SIGMA ** 2, np.full(m, VELOCITY_RANGE ** -2.0)])
+    return np.sqrt(np.diag(np.linalg.inv(JtJ[:k + m, :k + m] + np.diag(prior)))[k:])
 
 
 def ideal_information(problem, C, rows_n, rows_v):
