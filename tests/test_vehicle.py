@@ -86,6 +86,52 @@ def test_the_envelope_fit_meets_the_target_over_the_envelope_and_predicts_it(nam
     assert "C_zz" in held and "B_z" not in held        # the vertical's scale left to the prior, its offset fitted
 
 
+def independent_car(seed, seconds=400.0, rate=20.0):
+    """Samples of the independent device model's car (``tests/independent``: a model vnhost did not
+    write), its physics sampled directly without a host, and its truth shaped as the simulator's World."""
+    from types import SimpleNamespace
+    from independent.vn100 import IndependentVN100
+    engine = IndependentVN100({"motion": "car", "seed": seed, "motion_start": 0})
+    rng = np.random.default_rng([seed, 99])
+    rows = [engine._measure(t, rng) for t in np.arange(0.0, seconds, 1.0 / rate)]
+    data = Samples(np.array([r["raw"] for r in rows]), np.array([r["t"] for r in rows]),
+                   np.array([r["acc"] for r in rows]), np.array([r["gyr"] for r in rows]), units="G")
+    return data, SimpleNamespace(soft_iron=engine.S, hard_iron=engine.H, field_ned=engine.f_ned)
+
+
+def test_the_envelope_fit_is_unbiased_on_a_car_it_did_not_simulate():
+    # tilts of +-2.5 deg: a combination of the vertical terms hardly changes the fit, and weighted at a
+    # fixed C the fit turned C where the noise enters (errors in variables): 1.7 deg against 1.4 predicted
+    worst, rms = [], []
+    for seed in (1, 2, 3, 4):
+        data, world = independent_car(seed)
+        solution = fit_envelope(data, REFERENCE)
+        true = envelope_errors(world, solution.C, solution.B, solution.envelope)
+        assert true["heading_error_worst_deg"] <= solution.predicted_heading_error_deg, (seed, true)
+        worst.append(true["heading_error_worst_deg"])
+        rms.append(true["heading_error_rms_deg"])
+    assert max(worst) < 1.0 and float(np.median(rms)) < 0.4, (worst, rms)
+
+
+def test_the_envelope_jacobian_is_the_derivative_of_its_whitened_residuals():
+    from vnhost.solver import envelope_model as model
+    rng = np.random.default_rng(3)
+    trusted = rng.random(200) < 0.8
+    down = rng.normal(size=(int(trusted.sum()), 3)) * 0.05 + [0.0, 0.0, 1.0]
+    down /= np.linalg.norm(down, axis=1)[:, None]
+    problem = model.Problem(rng.normal(size=(200, 3)) * 0.3 + [0.1, 0.0, 0.4], trusted, down,
+                            np.full(len(down), 0.002), 5.0, 0.5, 1.0, rng.normal(size=down.shape) * 0.1)
+    C, B = np.eye(3) + rng.normal(size=(3, 3)) * 0.05, rng.normal(size=3) * 0.05
+    problem.renoise(C, B)
+    problem.u = np.array([1.0, -2.0, 0.0])
+    r, J = problem.jacobian(C, B)
+    h = 1e-6
+    for j, name in enumerate(model.NAMES):     # the whitening depends on C and B: its change is in J too
+        dB, dC = model.direction(name, C)
+        numeric = (problem.jacobian(C + h * dC, B + h * dB)[0] - problem.jacobian(C - h * dC, B - h * dB)[0]) / (2 * h)
+        assert np.max(np.abs(numeric - J[:, j])) <= 1e-6 * np.max(np.abs(J[:, j])), name
+
+
 def test_recognition_tells_a_vehicle_from_a_hand_and_a_parked_car():
     assert motion(recorded("car", 60.0)[1])["tilt_deg"] < 10
     assert motion(recorded("tumble", 20.0)[1]) is not None
@@ -160,3 +206,15 @@ def test_check_on_a_calibrated_car_judges_it_over_its_envelope(tmp_path):
     assert result.returncode == 0, report["message"]
     assert report["status"] == "healthy" and 4 < report["envelope"]["roll_deg"] < 6   # the lean of turns out
     assert report["verification"]["dip_spread_deg"] < 0.2 and report["reference"]["dip_deg"] == 60.0
+
+
+def test_source_chooses_between_a_vehicles_candidates_or_refuses_saying_why():
+    from vnhost.procedure.vehicle import Refusal, VehicleRun
+    _, data = recorded("car", 200.0, seed=3, rate=10.0)
+    prior = (np.eye(3), np.zeros(3))
+    run = VehicleRun(REFERENCE)
+    _, best, _, _ = run.solve(data, prior, None, 5.0, "host")
+    assert best.source == "host-envelope"
+    with pytest.raises(Refusal) as refused:     # a car's motion supports too little for the on-board solution
+        run.solve(data, prior, None, 5.0, "onboard")
+    assert refused.value.reason == "onboard_invalid" and "nothing was applied" in refused.value.message

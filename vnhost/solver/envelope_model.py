@@ -21,16 +21,16 @@ distance, the approximated maximum likelihood): weighted at a fixed C, the fit c
 by turning C where the noise enters, the bias of errors in variables. On a ring of headings at small
 tilts, where a combination of the vertical terms hardly changes the fit, that bias reached 5 to 8
 of the fit's own sigmas and more than a degree of heading on a device model we did not write.
-A vehicle in a turn accelerates towards the turn's centre, and
-over a turn the accelerometer's vertical leans with it: ``a = w x u``, w the turn rate about the
-vertical and u the velocity in the sensor frame (constant: a vehicle goes where it points, level).
-Two columns ``u_x``, ``u_y`` (m/s, levelled: along the vertical u would not lean it, and cannot be
-seen) take that out of the vertical equation; they are fitted with
-the rest, and turns both ways tell them from the calibration (their sign follows the turn's). Two
-nuisance columns follow: the reference's strength and dip, whose own errors are propagated, not
-fitted. Parameters the information test does not
-support are held towards the prior (register 23 as found) by their plausible range
-(``PRIOR_SIGMA``); the others are free.
+
+A vehicle in a turn accelerates towards the turn's centre, and over a turn the accelerometer's
+vertical leans with it: ``a = w x u``, w the turn rate about the vertical and u the velocity in the
+sensor frame (constant: a vehicle goes where it points, level). Two columns ``u_x``, ``u_y`` (m/s,
+levelled: along the vertical u would not lean it, and cannot be seen) take that out of the vertical
+equation; they are fitted with the rest, and turns both ways tell them from the calibration (their
+sign follows the turn's). Two nuisance columns follow: the reference's strength and dip, whose own
+errors are propagated, not fitted. Parameters the information test does not support are held
+towards the prior (register 23 as found) by their plausible range (``PRIOR_SIGMA``); the others are
+free.
 """
 
 import math
