@@ -46,7 +46,7 @@ def predicted(candidate, host, host_sigma_deg, dip_deg, grid=None):
 
 def choose(candidates, source="auto"):
     """(candidate, reason) with the smallest prediction among those ``source`` allows, or (None, why)."""
-    allowed = [c for c in candidates if source == "auto" or c.source.split("+")[0] == source]
+    allowed = [c for c in candidates if source == "auto" or c.source.split("+")[0].split("-")[0] == source]
     if not allowed:
         return None, "no {} solution".format("" if source == "auto" else source).replace("  ", " ")
     best = min(allowed, key=lambda c: (c.predicted, c.source != "host"))

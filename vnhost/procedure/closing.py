@@ -87,7 +87,7 @@ class Closing:
             onboard = None
         try:
             found, best, reason, notes = self.vehicle.solve(raw_data, (np.array(reg23.C), np.array(reg23.B)),
-                                                            onboard, self.options.max_predicted)
+                                                            onboard, self.options.max_predicted, self.options.source)
         except Refusal as refusal:
             raise Failure(refusal.reason, refusal.message, refusal.kind) from None
         self.notes.extend(notes)

@@ -182,7 +182,8 @@ class Collecting:
             self.coverage["suggestion"] = self.vehicle.advice()
 
     def _stop(self, now):
-        self._quick_fit(final=True)
+        if not self.vehicle.active:   # a vehicle's solve fits its envelope on every sample; a sphere's fit is refused
+            self._quick_fit(final=True)
         if self.options.dry_run:
             return self._solve(now, None)
         self._enter("stop", now)

@@ -115,9 +115,10 @@ class VehicleRun:
         return "a vehicle's motion: every heading seen, both ways; keep driving until the prediction meets {} deg".format(
             VEHICLE_TARGET_DEG)
 
-    def solve(self, raw_data, prior, onboard, max_predicted):
-        """The candidates over the envelope and the one to write: (candidates, best, reason), or a
-        Refusal. The final envelope fit uses every sample, in the raw frame (``prior``: register 23)."""
+    def solve(self, raw_data, prior, onboard, max_predicted, source="auto"):
+        """The candidates over the envelope and the one ``source`` allows to write: (candidates, best,
+        reason, notes), or a Refusal. The final envelope fit uses every sample, in the raw frame
+        (``prior``: register 23)."""
         from ..solver.envelope import fit_envelope
         from .choice import Candidate, choose, predicted
         m = motion(raw_data)
@@ -142,7 +143,12 @@ class VehicleRun:
             notes.append("the on-board solution was not used: the vehicle's motion does not support every parameter "
                          "(held towards register 23: {})".format(", ".join(
                              n for n, p in solution.parameters.items() if not p["estimated"])))
-        best, reason = choose(out, "auto")
+        best, reason = choose(out, source)
+        if best is None:
+            raise Refusal("onboard_invalid" if source == "onboard" else "host_invalid",
+                          "--source {}: {}; on a vehicle the on-board solution is a candidate only where the motion "
+                          "supports every parameter{}; nothing was applied".format(
+                              source, reason, " ({})".format(notes[0]) if notes else ""))
         if best.predicted > max_predicted:
             raise Refusal("heading_uncertain", "the vehicle's calibration is predicted to leave up to {:.2f} deg of "
                           "heading error over its envelope (limit {} deg): nothing was applied; drive longer, turning "
