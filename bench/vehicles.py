@@ -11,9 +11,12 @@ the vertical offset as they were) and full 3-D offsets with the reference (the v
 the field's known vertical part too; soft iron identity).
 
     python bench/vehicles.py [--quick] [--markdown]
+
+The runs are spread over two processes (each is seeded: the figures do not depend on it).
 """
 
 import math
+import multiprocessing
 import sys
 
 import numpy as np
@@ -47,10 +50,12 @@ def offsets_only(samples, reference):
     return (C, B), (C, B + lift * d / float(np.mean(down @ d)))
 
 
-def one(name, options, seed, independent=None):
+def one(name, options, seed, independent=False):
+    """One calibration's row: on vnhost's simulator, or with ``independent`` on the independent model."""
     from vnhost.sim.envelope_truth import envelope_errors
     from vnhost.solver.envelope import Envelope
     calibrate = {"reference": REFERENCE, "timeout": 400}
+    independent = _independent() if independent else None
     if independent is None:
         run = mc.calibrate_once(dict(options, seed=seed), calibrate_options=calibrate)
         from vnhost.sim.device import SimulatedVN100
@@ -113,19 +118,29 @@ def rows_for(label, rows):
 
 
 def _independent():
-    sys.path.insert(0, common.os.path.join(common.os.path.dirname(common.HERE), "tests"))
+    tests = common.os.path.join(common.os.path.dirname(common.HERE), "tests")
+    if tests not in sys.path:
+        sys.path.insert(0, tests)
     from independent.vn100 import IndependentVN100
     return IndependentVN100
 
 
+def _one(job):
+    return one(*job)
+
+
 def run(quick=False):
     n = 2 if quick else RUNS
-    out = []
-    for name, options in VEHICLES:
-        out += rows_for("vnhost sim, " + name, [one(name, options, seed) for seed in range(1, n + 1)])
-    model = _independent()
-    out += rows_for("independent model, car", [one("car", {"motion": "car"}, seed, model)
-                                               for seed in range(1, max(1, n // 2) + 1)])
+    groups = [("vnhost sim, " + name, [(name, options, seed, False) for seed in range(1, n + 1)])
+              for name, options in VEHICLES]
+    groups.append(("independent model, car", [("car", {"motion": "car"}, seed, True)
+                                              for seed in range(1, max(1, n // 2) + 1)]))
+    with multiprocessing.Pool(2) as pool:
+        rows = pool.map(_one, [job for _, jobs in groups for job in jobs], chunksize=1)
+    out, start = [], 0
+    for label, jobs in groups:
+        out += rows_for(label, rows[start:start + len(jobs)])
+        start += len(jobs)
     return out
 
 
