@@ -125,12 +125,17 @@ class Problem:
         drest = 2.0 * s2 * _dot(gd, dgd) - d12 * k - a12 * dk
         return -0.5 * d11 / a11 ** 1.5, dk, -0.5 * drest / rest ** 1.5
 
+    def _lean(self, V):
+        """What turning leans into the vertical equation, per unit of u, for trusted rows ``V`` of Z
+        (or of its change): the field across the vertical, crossed with the turn, over g."""
+        return np.cross(V - _dot(V, self.down)[:, None] * self.down, self.turn) / GRAVITY
+
     def jacobian(self, C, B):
         Y = self.X - B
         Z = Y @ C.T
         n = np.sqrt(_dot(Z, Z))
         t, Zv, sI, cI = self.trusted, Z[self.trusted], math.sin(self.dip), math.cos(self.dip)
-        lean = np.cross(Zv - _dot(Zv, self.down)[:, None] * self.down, self.turn) / GRAVITY
+        lean = self._lean(Zv)
         r1, r2 = n - self.F, _dot(Zv, self.down) + lean @ self.u - self.F * sI
         noise = self._noise(Z, n, C)
         U, a, k, e = noise[0], 1.0 / np.sqrt(noise[3]), noise[5], 1.0 / np.sqrt(noise[6])
@@ -142,8 +147,7 @@ class Problem:
             dz = Y @ dC.T - C @ dB
             da, dk, de = self._whitening_change(noise, n, C, dz, dC)
             dv = dz[t]
-            dlean = np.cross(dv - _dot(dv, self.down)[:, None] * self.down, self.turn) / GRAVITY
-            columns.append(whiten(_dot(U, dz), _dot(self.down, dv) + dlean @ self.u) +
+            columns.append(whiten(_dot(U, dz), _dot(self.down, dv) + self._lean(dv) @ self.u) +
                            np.concatenate([da * r1, de * (r2 - k * r1[t]) - e * dk * r1[t]]))
         for j in range(len(MOTION)):
             columns.append(whiten(np.zeros(len(n)), lean[:, j]))
@@ -166,12 +170,18 @@ def _step(problem, C, B, p, delta):
     return C, B, p + delta
 
 
+def prior_weight(held):
+    """The prior's weights (1 / sigma) on the twelve and the velocity: those ``held`` by PRIOR_SIGMA,
+    the others by LOOSE times it, the velocity by VELOCITY_RANGE."""
+    return np.concatenate([np.where(held, 1.0, 1.0 / LOOSE) / PRIOR_SIGMA, np.full(len(MOTION), 1.0 / VELOCITY_RANGE)])
+
+
 def solve(problem, C, B, held):
     """Levenberg-Marquardt from (C, B) = the prior; the parameters ``held`` (a boolean mask) are
     pulled towards the prior by PRIOR_SIGMA, the others by LOOSE times that; the velocity is fitted too
     (``problem.u``). Returns (C, B, p: the change from the prior)."""
     k = len(NAMES) + len(MOTION)
-    weight = np.concatenate([np.where(held, 1.0, 1.0 / LOOSE) / PRIOR_SIGMA, np.full(len(MOTION), 1.0 / VELOCITY_RANGE)])
+    weight = prior_weight(held)
     p = np.concatenate([np.zeros(len(NAMES)), problem.u[:len(MOTION)]])
     def cost_of(r, p):
         return float(r @ r) + float(np.sum((weight * p) ** 2))
@@ -213,8 +223,7 @@ def velocity_sigma(JtJ, held):
     """The velocity's standard deviation (m/s, each levelled axis) with the twelve fitted beside it,
     from the information ``JtJ`` of every column (``Problem.jacobian``'s)."""
     k, m = len(NAMES), len(MOTION)
-    prior = np.concatenate([np.where(held, 1.0, 1.0 / LOOSE ** 2) / PRIOR_SIGMA ** 2, np.full(m, VELOCITY_RANGE ** -2.0)])
-    return np.sqrt(np.diag(np.linalg.inv(JtJ[:k + m, :k + m] + np.diag(prior)))[k:])
+    return np.sqrt(np.diag(np.linalg.inv(JtJ[:k + m, :k + m] + np.diag(prior_weight(held) ** 2)))[k:])
 
 
 def ideal_information(problem, C, rows_n, rows_v):
@@ -274,7 +283,7 @@ def covariance(H, held, reference_sigma):
     """The twelve's covariance: the data and the prior (on those held), and, propagated through the
     fit, the reference's own error (strength in Gauss, dip in radians)."""
     k = len(NAMES)
-    A = H[:k, :k] + np.diag(np.where(held, 1.0, 1.0 / LOOSE ** 2) / PRIOR_SIGMA ** 2)
+    A = H[:k, :k] + np.diag(prior_weight(held)[:k] ** 2)
     inverse = np.linalg.inv(A)
     leak = -inverse @ H[:k, k:]
     return inverse + (leak * np.asarray(reference_sigma) ** 2) @ leak.T
