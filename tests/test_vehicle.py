@@ -209,12 +209,15 @@ def test_check_on_a_calibrated_car_judges_it_over_its_envelope(tmp_path):
 
 
 def test_source_chooses_between_a_vehicles_candidates_or_refuses_saying_why():
-    from vnhost.procedure.vehicle import Refusal, VehicleRun
+    from vnhost.procedure.choice import choose
+    from vnhost.procedure.vehicle import VehicleRun
     _, data = recorded("car", 200.0, seed=3, rate=10.0)
-    prior = (np.eye(3), np.zeros(3))
-    run = VehicleRun(REFERENCE)
-    _, best, _, _ = run.solve(data, prior, None, 5.0, "host")
-    assert best.source == "host-envelope"
-    with pytest.raises(Refusal) as refused:     # a car's motion supports too little for the on-board solution
-        run.solve(data, prior, None, 5.0, "onboard")
-    assert refused.value.reason == "onboard_invalid" and "nothing was applied" in refused.value.message
+    found, _ = VehicleRun(REFERENCE).solve(data, (np.eye(3), np.zeros(3)), None)
+    assert choose(found, "host")[0].source == "host-envelope"
+    assert choose(found, "onboard")[0] is None
+    # a whole run: a car's motion supports too little for the on-board solution
+    run = mc.calibrate_once({"motion": "car", "seed": 3},
+                            calibrate_options={"reference": REFERENCE, "timeout": 300, "source": "onboard"})
+    report = run["report"]
+    assert report["reason"] == "onboard_invalid" and "nothing was applied" in report["message"], report["message"]
+    assert report["solution"] is None

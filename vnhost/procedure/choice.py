@@ -7,7 +7,7 @@ from the host fit plus that: the prediction of a candidate is the worst over att
 ``|difference| + PREDICTION_SIGMAS sigma``, which for the host fit itself is its own prediction.
 With ``--source auto`` the candidate with the smallest prediction is written, whichever was ready
 first; ``onboard`` and ``host`` restrict the choice. ``candidates`` makes them (each validated),
-``decide`` returns (solution, source, reason). Also what the report says of the choice: the
+``choose`` picks (the solution and why). Also what the report says of the choice: the
 alignment behind it, and why a candidate too uncertain is not written. Pure functions, no I/O.
 """
 
@@ -21,7 +21,7 @@ from ..solver.fit import PREDICTION_SIGMAS
 from .frames import raw_field
 from .validation import implausible
 
-#: source: "host", "onboard" or "onboard+gravity"; C, B for the raw field; predicted: degrees;
+#: source: "host", "onboard", "onboard+gravity" or "host-envelope" (a vehicle's); C, B for the raw field; predicted: degrees;
 #: rotation_cov: the mean square error of the rotation left in C (rad^2); why: a sentence.
 Candidate = namedtuple("Candidate", "source C B predicted rotation_cov why")
 
@@ -44,9 +44,15 @@ def predicted(candidate, host, host_sigma_deg, dip_deg, grid=None):
     return float(np.max(heading_differences(candidate, host, dip_deg, grid) + PREDICTION_SIGMAS * host_sigma_deg))
 
 
+def family(source):
+    """What ``--source`` calls a candidate's source: its first word ("onboard+gravity" is on board,
+    "host-envelope" and "host-offsets" the host's)."""
+    return source.replace("+", "-").split("-")[0]
+
+
 def choose(candidates, source="auto"):
     """(candidate, reason) with the smallest prediction among those ``source`` allows, or (None, why)."""
-    allowed = [c for c in candidates if source == "auto" or c.source.split("+")[0].split("-")[0] == source]
+    allowed = [c for c in candidates if source == "auto" or family(c.source) == source]
     if not allowed:
         return None, "no {} solution".format("" if source == "auto" else source).replace("  ", " ")
     best = min(allowed, key=lambda c: (c.predicted, c.source != "host"))
@@ -98,13 +104,6 @@ def candidates(host, host_raw, onboard_raw, raw_data):
                              "{:.0f}) left in the on-board solution, composed onto it".format(
                                  a["rotation_deg"], a["significance"], SIGNIFICANCE)))
     return out, notes
-
-
-def decide(candidates, source="auto"):
-    """(solution, source, reason): the candidate ``choose`` picks (None when none is allowed), the
-    source it is from, and why (a sentence for the report)."""
-    best, reason = choose(candidates, source)
-    return best, (best.source if best is not None else None), reason
 
 
 def alignment_report(aligned, composed):

@@ -12,14 +12,14 @@ import numpy as np
 from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError, RejectedError
 from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
 from .backup import same
-from .choice import alignment_report, candidates, decide, uncertain
+from .choice import alignment_report, candidates, choose, uncertain
 from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
 from .frames import register23, to_raw
 from .limits import (MIN_SOLVE_SAMPLES, MIN_VERIFY_GRID_PCT, MIN_VERIFY_SAMPLES, STILL_RATE, STILL_WAIT_SECONDS,
                      VERIFY_SECONDS)
 from .streams import stream_restores
 from .validation import failed_words, implausible, verification
-from .vehicle import VERIFY_MAX_SECONDS, VERIFY_TURN_DEG, Refusal
+from .vehicle import VERIFY_MAX_SECONDS, VERIFY_TURN_DEG
 
 #: Share of the progress bar verification may fill (from PROGRESS["verify"]), as its seconds pass.
 VERIFY_PROGRESS_SPAN = 19
@@ -67,14 +67,7 @@ class Closing:
         self.candidates, notes = candidates(self.host, self.host_raw, self.onboard_raw, raw_data)
         self.alignment = alignment_report(self.host.alignment, self.host.model == 12)
         self.notes.extend(notes)
-        best, source, reason = decide(self.candidates, self.options.source)
-        if best is None:
-            self.source, self.source_reason = source, reason
-            raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid", reason)
-        self._chosen(best, source, reason)
-        if best.predicted > self.options.max_predicted:
-            raise Failure("heading_uncertain", uncertain(best, self.alignment, self.options.max_predicted),
-                          NotEnoughDataError)
+        self._choose(lambda reason: reason, lambda best: uncertain(best, self.alignment, self.options.max_predicted))
         if self.options.dry_run:
             return self._dry_run_done(now, raw_data)
         return self._apply(now)
@@ -83,27 +76,34 @@ class Closing:
         """A vehicle's solution: the envelope fit's candidates (procedure.vehicle), judged over its envelope."""
         reg23 = self.saved[MagCompensation]
         onboard = self.onboard_raw
-        if onboard is not None and implausible(*onboard, raw=raw_data.mag):
+        problem = onboard is not None and implausible(*onboard, raw=raw_data.mag)
+        if problem:
+            self.notes.append("the on-board solution fails validation: " + problem)
             onboard = None
-        try:
-            found, best, reason, notes = self.vehicle.solve(raw_data, (np.array(reg23.C), np.array(reg23.B)),
-                                                            onboard, self.options.max_predicted, self.options.source)
-        except Refusal as refusal:
-            raise Failure(refusal.reason, refusal.message, refusal.kind) from None
+        self.candidates, notes = self.vehicle.solve(raw_data, (np.array(reg23.C), np.array(reg23.B)), onboard)
         self.notes.extend(notes)
-        self.host_raw = (found[0].C, found[0].B)
+        self.host_raw = (self.candidates[0].C, self.candidates[0].B)
         problem = implausible(*self.host_raw, raw=raw_data.mag)
         if problem:
             raise Failure("host_invalid", "the vehicle's envelope fit fails validation: " + problem)
-        self.candidates = found
-        self._chosen(best, best.source, reason)
+        self._choose(lambda reason: self.vehicle.none_allowed(self.options.source, reason, notes),
+                     lambda best: self.vehicle.uncertain(best, self.options.max_predicted))
         return self._dry_run_done(now, raw_data) if self.options.dry_run else self._apply(now)
 
-    def _chosen(self, best, source, reason):
-        """The candidate ``best`` (of ``self.candidates``) becomes the solution to write."""
-        self.solution, self.source, self.source_reason = (best.C, best.B), source, reason
+    def _choose(self, none_allowed, uncertain_words):
+        """The candidate ``--source`` allows with the smallest prediction becomes the solution to
+        write (``choice.choose``), or a Failure: none is allowed (``none_allowed(reason)`` says why),
+        or its prediction is over ``--max-predicted`` (``uncertain_words(best)``)."""
+        best, reason = choose(self.candidates, self.options.source)
+        if best is None:
+            self.source, self.source_reason = None, reason
+            raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid",
+                          none_allowed(reason))
+        self.solution, self.source, self.source_reason = (best.C, best.B), best.source, reason
         self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
         self.predictions = {c.source: c.predicted for c in self.candidates}
+        if best.predicted > self.options.max_predicted:
+            raise Failure("heading_uncertain", uncertain_words(best), NotEnoughDataError)
 
     def _verification(self, data, C=None, B=None):
         gyro_consistent, bound = (self.alignment or {}).get("gyro_consistent"), None

@@ -19,7 +19,8 @@ import math
 
 import numpy as np
 
-from ..errors import NotEnoughDataError, RejectedError, VnhostError
+from ..errors import NotEnoughDataError, VnhostError
+from .contract import Failure
 
 VEHICLE_MAX_TILT_DEG = 30.0     # a vehicle's tilt stays within this of its mean; a hand-held device's does not
 MIN_VEHICLE_TURN_DEG = 45.0     # turned this far about the vertical, in all: a vehicle that moves
@@ -30,15 +31,6 @@ QUICK_LEAN_ROUNDS = 4           # the fits while collecting take the lean of tur
 TURN_BLOCK_SECONDS = 1.0        # turning each way is summed over blocks this long
 VERIFY_TURN_DEG = 90.0          # verification's fresh data turn at least this far ...
 VERIFY_MAX_SECONDS = 120.0      # ... within this long
-
-
-class Refusal(Exception):
-    """A vehicle's run that cannot write anything: reason code, sentence, error class (the machine
-    turns it into its Failure)."""
-
-    def __init__(self, reason, message, kind=RejectedError):
-        super().__init__(message)
-        self.reason, self.message, self.kind = reason, message, kind
 
 
 def motion(data):
@@ -115,21 +107,21 @@ class VehicleRun:
         return "a vehicle's motion: every heading seen, both ways; keep driving until the prediction meets {} deg".format(
             VEHICLE_TARGET_DEG)
 
-    def solve(self, raw_data, prior, onboard, max_predicted, source="auto"):
-        """The candidates over the envelope and the one ``source`` allows to write: (candidates, best,
-        reason, notes), or a Refusal. The final envelope fit uses every sample, in the raw frame
-        (``prior``: register 23)."""
+    def solve(self, raw_data, prior, onboard):
+        """(the candidates over the envelope, notes), or a Failure: not enough motion, the fit refused.
+        The final envelope fit uses every sample, in the raw frame (``prior``: register 23);
+        ``onboard``: register 47's solution for the raw field, validated, or None."""
         from ..solver.envelope import fit_envelope
-        from .choice import Candidate, choose, predicted
+        from .choice import Candidate, predicted
         m = motion(raw_data)
         if not complete(m):
-            raise Refusal("not_enough_motion", "not enough motion to calibrate a vehicle: it turned {} (every heading, "
+            raise Failure("not_enough_motion", "not enough motion to calibrate a vehicle: it turned {} (every heading, "
                           "at least {:.0f} deg each way, are needed); nothing was applied".format(
                               _words(m), MIN_EACH_WAY_DEG), NotEnoughDataError)
         try:
             self.solution = solution = fit_envelope(raw_data, self.reference, prior)
         except VnhostError as exc:
-            raise Refusal("host_fit_refused", "the vehicle's envelope fit is refused: {}".format(exc)) from None
+            raise Failure("host_fit_refused", "the vehicle's envelope fit is refused: {}".format(exc)) from None
         self.predicted = solution.predicted_heading_error_deg
         grid = solution.envelope.grid()
         out = [Candidate("host-envelope", solution.C, solution.B, self.predicted, solution.rotation_cov(),
@@ -143,17 +135,19 @@ class VehicleRun:
             notes.append("the on-board solution was not used: the vehicle's motion does not support every parameter "
                          "(held towards register 23: {})".format(", ".join(
                              n for n, p in solution.parameters.items() if not p["estimated"])))
-        best, reason = choose(out, source)
-        if best is None:
-            raise Refusal("onboard_invalid" if source == "onboard" else "host_invalid",
-                          "--source {}: {}; on a vehicle the on-board solution is a candidate only where the motion "
-                          "supports every parameter{}; nothing was applied".format(
-                              source, reason, " ({})".format(notes[0]) if notes else ""))
-        if best.predicted > max_predicted:
-            raise Refusal("heading_uncertain", "the vehicle's calibration is predicted to leave up to {:.2f} deg of "
-                          "heading error over its envelope (limit {} deg): nothing was applied; drive longer, turning "
-                          "both ways".format(best.predicted, max_predicted), NotEnoughDataError)
-        return out, best, reason, notes + solution.notes
+        return out, notes + solution.notes
+
+    @staticmethod
+    def none_allowed(source, reason, notes):
+        """Why nothing is written when ``--source`` allows none of a vehicle's candidates (``notes``: the solve's)."""
+        return ("--source {}: {}; on a vehicle the on-board solution is a candidate only where the motion supports "
+                "every parameter{}; nothing was applied".format(source, reason, " ({})".format(notes[0]) if notes else ""))
+
+    @staticmethod
+    def uncertain(best, limit):
+        """Why ``best`` is not written: its prediction over the envelope is over ``limit`` degrees."""
+        return ("the vehicle's calibration is predicted to leave up to {:.2f} deg of heading error over its envelope "
+                "(limit {} deg): nothing was applied; drive longer, turning both ways".format(best.predicted, limit))
 
     def verification(self, metrics, rotation_cov):
         """Verification's heading bound over the envelope, for the metrics of fresh data."""
