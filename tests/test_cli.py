@@ -59,6 +59,18 @@ def test_help_does_not_import_numpy():
         "    assert 'numpy' not in sys.modules, 'numpy imported by vnhost %s' % ' '.join(args)\n")
 
 
+def test_the_group_help_loads_no_command_family_and_shows_each_commands_own_help():
+    in_fresh_python(
+        "assert cli.main(['--help']) == 0\n"
+        "loaded = {m for m in sys.modules if m.startswith('vnhost.cli.') and m != 'vnhost.cli.lazy'}\n"
+        "assert not loaded and 'vnhost.device' not in sys.modules and 'serial' not in sys.modules, loaded\n")
+    import click
+    from vnhost.cli import COMMANDS, cli
+    ctx = click.Context(cli)
+    for name, (_, short) in COMMANDS.items():
+        assert cli.get_command(ctx, name).get_short_help_str(limit=1000) == short, name
+
+
 def test_a_command_loads_its_own_family_only():
     in_fresh_python(
         "assert cli.main(['info', '--help']) == 0\n"

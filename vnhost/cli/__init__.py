@@ -55,13 +55,29 @@ EXIT_CODES = (
 )
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
+#: command -> ("module:attribute" in this package, its short help: what ``vnhost --help`` shows
+#: without importing the module; ``tests/test_cli.py`` holds it equal to the command's own)
 COMMANDS = {
-    "info": "device:info", "register": "device:register", "stream": "device:stream",
-    "record": "solve:record", "fit": "solve:fit", "verify": "solve:verify", "plot": "solve:plot",
-    "calibrate": "calibrate:calibrate", "apply": "calibrate:apply", "restore": "calibrate:restore",
-    "recover": "calibrate:recover",
-    "check": "health:check", "history": "health:history",
-    "sim": "sim:sim",
+    "info": ("device:info", "Identify the device and show its magnetometer calibration registers (23, 44, 47)."),
+    "register": ("device:register", "Read or write one register."),
+    "stream": ("device:stream", "Print the device's asynchronous output, parsed."),
+    "record": ("solve:record", "Record raw samples (no user compensation) while the device is turned; registers "
+                               "restored after."),
+    "fit": ("solve:fit", "Solve hard and soft iron on the host from recorded samples (any units)."),
+    "verify": ("solve:verify", "AN012's check on recorded data: norm spread, dip spread, heading bound."),
+    "plot": ("solve:plot", "Draw any recording or a kept report, with the fitted ellipsoid where there is one "
+                           "(needs vnhost[plot])."),
+    "calibrate": ("calibrate:calibrate", "Calibrate hard and soft iron with the on-board procedure of AN012, made "
+                                         "safe."),
+    "apply": ("calibrate:apply", "Write a solution (a fit -o file or a calibration report) to register 23; HSIOutput "
+                                 "register 23 only."),
+    "restore": ("calibrate:restore", "Write the registers of a backup file back (idempotent; verified by read-back)."),
+    "recover": ("calibrate:recover", "Complete what a killed vnhost left unfinished (its journal): put the device back "
+                                     "as it was."),
+    "check": ("health:check", "Measure the calibration in place while the device moves; change nothing."),
+    "history": ("health:history", "The trend of hard iron, norm spread and heading bound per sensor, with drift "
+                                  "flagged."),
+    "sim": ("sim:sim", "Serve a simulated VN-100 on a new pseudo-terminal; print its path first, alone on a line."),
 }
 
 log = logging.getLogger("vnhost")

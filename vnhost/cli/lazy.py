@@ -2,8 +2,9 @@
 
 Click's documented lazy-group pattern (``list_commands`` and ``get_command`` overridden; works on
 click 7.1 through 8.x): ``vnhost calibrate`` imports the calibrate family's module and not the
-others, and no command family imports numpy at import time, so ``vnhost --help`` and
-``vnhost CMD --help`` stay light. The help lists each command's first sentence whole.
+others, and no command family imports numpy at import time, so ``vnhost CMD --help`` stays light.
+``vnhost --help`` imports none of them: each command's first sentence is kept beside its module
+(a test holds it equal to the command's own), and the help lists it whole.
 """
 
 import importlib
@@ -12,7 +13,8 @@ import click
 
 
 class LazyGroup(click.Group):
-    """``lazy_commands``: command name -> ``"module:attribute"``, the module relative to this package."""
+    """``lazy_commands``: command name -> (``"module:attribute"``, the module relative to this package;
+    the command's short help, for the group's help)."""
 
     def __init__(self, *args, lazy_commands=None, **kwargs):
         super().__init__(*args, **kwargs)
@@ -23,7 +25,7 @@ class LazyGroup(click.Group):
 
     def get_command(self, ctx, name):
         if name in self.lazy_commands and name not in self.commands:
-            module, attribute = self.lazy_commands[name].split(":")
+            module, attribute = self.lazy_commands[name][0].split(":")
             command = getattr(importlib.import_module("." + module, __package__), attribute)
             self.add_command(command, name)
         return super().get_command(ctx, name)
@@ -32,6 +34,9 @@ class LazyGroup(click.Group):
         """Each command's first sentence whole, wrapped to the terminal (never cut mid-sentence)."""
         rows = []
         for name in self.list_commands(ctx):
+            if name in self.lazy_commands and name not in self.commands:
+                rows.append((name, self.lazy_commands[name][1]))
+                continue
             command = self.get_command(ctx, name)
             if command is not None and not getattr(command, "hidden", False):
                 rows.append((name, command.get_short_help_str(limit=1000)))
