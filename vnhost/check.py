@@ -64,8 +64,7 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
     if cov["grid_filled_pct"] >= MIN_RESIDUAL_GRID_PCT:
         centre = sphere_seed(X)[0]
         out["residual_hard_iron"] = [float(v) for v in centre]
-        out["residual_hard_iron_pct"] = 100.0 * float(np.linalg.norm(centre)) / max(
-            1e-12, float(np.median(np.linalg.norm(X, axis=1))))
+        out["residual_hard_iron_pct"] = 100.0 * float(np.linalg.norm(centre)) / max(1e-12, m["norm_median"])
     problems = []
     judged = verdict(m, max_norm_variation, max_dip_spread)
     if not judged.norm_ok:

@@ -13,16 +13,14 @@ device prints. This module does not import pyserial: a serial raises ``OSError``
 import logging
 
 from .errors import ConfigError, DeviceError, NoResponseError, PortError, ProtocolError, WriteVerifyError
-from .matcher import (ASYNC, FAILED, MAYBE_LATE, NOTICE, OTHER, RESEND, STALE_WINDOW, UNSOLICITED_ERRORS,
-                      Inbox, Matcher, request_key)
+from .matcher import ASYNC, FAILED, MAYBE_LATE, NOTICE, OTHER, RESEND, Inbox, Matcher, request_key
 from .port import POLL, WallClock, open_serial, release, reopen as reopen_serial
 from .protocol import CHECKSUM_16, CHECKSUM_8, field_resolution, frame
 from .registers import (CommunicationProtocolControl, DeviceInfo, FirmwareVersion, HardwareRevision,
                         MagCalControl, ModelNumber, SerialBaudRate, SerialNumber, firmware_generation,
                         register_class)
 
-__all__ = ["Device", "DeviceInfo", "WallClock", "DETECT_ORDER", "ATTEMPT_TIMEOUT", "RETRIES", "LONG_TIMEOUT",
-           "STALE_WINDOW", "UNSOLICITED_ERRORS", "POLL"]
+__all__ = ["Device", "DeviceInfo", "WallClock", "DETECT_ORDER", "ATTEMPT_TIMEOUT", "RETRIES", "LONG_TIMEOUT", "POLL"]
 
 log = logging.getLogger(__name__)
 

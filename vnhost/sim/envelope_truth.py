@@ -8,17 +8,15 @@ prediction uses); ``report`` adds that, for the motion's own envelope, to the tr
 
 import numpy as np
 
-from ..geometry import headings
-
 
 def envelope_errors(world, C, B, envelope):
     """Worst and RMS heading error (degrees) of m_out = C (m_raw - B) over ``envelope``'s attitudes
-    (a ``solver.envelope.Envelope``), tilt-compensated with the true roll and pitch."""
+    (a ``solver.envelope.Envelope``), tilt-compensated with the true roll and pitch. ``world``: what has
+    ``soft_iron``, ``hard_iron`` and ``field_ned`` (the simulator's World, or another model's shaped so)."""
+    from .truth import heading_errors
     rotations, tilts, yaws = envelope.grid(fine=True)
-    body = np.einsum("nji,j->ni", rotations, world.field_ned)
-    compensated = (body @ world.soft_iron.T + world.hard_iron - np.asarray(B, float)) @ np.asarray(C, float).T
-    wrapped = np.angle(np.exp(1j * (headings(compensated, tilts) - yaws)))
-    degrees = np.degrees(np.abs(wrapped))
+    raw = np.einsum("nji,j->ni", rotations, world.field_ned) @ world.soft_iron.T + world.hard_iron
+    degrees = np.abs(heading_errors(raw, tilts, yaws, C, B)[1])
     return {"heading_error_worst_deg": float(degrees.max()), "heading_error_rms_deg": float(np.sqrt(np.mean(degrees ** 2))),
             "envelope": envelope.to_json()}
 

@@ -19,6 +19,14 @@ def _grid():
     return attitude_grid(yaw_step=15.0, pitch_limit=80.0, pitch_step=10.0, roll_step=20.0)
 
 
+def heading_errors(raw, tilts, yaws, C, B):
+    """(compensated field, heading errors in degrees) of m_out = C (m_raw - B) for noise-free ``raw``
+    readings at attitudes with the true ``tilts`` and ``yaws`` (tilt-compensated with the true roll
+    and pitch)."""
+    out = (np.asarray(raw, float) - np.asarray(B, float)) @ np.asarray(C, float).T
+    return out, np.degrees(np.angle(np.exp(1j * (headings(out, tilts) - yaws))))
+
+
 class Truth:
     """The true state of a ``World``: parameters, and errors of any compensation."""
 
@@ -37,11 +45,8 @@ class Truth:
 
     def errors(self, C, B):
         """Heading error (worst, RMS; degrees) and norm spread (percent) of m_out = C (m_raw - B)."""
-        C, B = np.asarray(C, float), np.asarray(B, float)
-        out = (self.raw_field() - B) @ C.T
         _, tilts, yaws = _grid()
-        measured = headings(out, tilts)  # tilt-compensated with the true roll and pitch
-        err = np.degrees(np.angle(np.exp(1j * (measured - yaws))))
+        out, err = heading_errors(self.raw_field(), tilts, yaws, C, B)
         norms = np.linalg.norm(out, axis=1)
         median = float(np.median(norms))
         lo, hi = np.percentile(norms, [0.5, 99.5])

@@ -56,9 +56,10 @@ class Vehicle(Motion):
         rate = (yaw(t + dt) - yaw(t - dt)) / (2 * dt)
         heading = yaw(t)
         linear = self.SPEED * rate * np.array([-math.sin(heading), math.cos(heading), 0.0])
-        if self.LEVER:
-            linear = linear + (self._position(t + dt) - 2 * self._position(t) + self._position(t - dt)) / dt ** 2
-        return R, omega, linear, self._position(t) if self.LEVER else np.zeros(3)
+        if not self.LEVER:
+            return R, omega, linear, np.zeros(3)
+        here = self._position(t)
+        return R, omega, linear + (self._position(t + dt) - 2 * here + self._position(t - dt)) / dt ** 2, here
 
 
 class Boat(Vehicle):
