@@ -131,13 +131,12 @@ def check(device, seconds=60.0, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PC
     ``with_samples`` the samples too. Changes nothing. On a vehicle (``procedure.vehicle``) the
     heading bound is over the envelope its motion showed, and ``reference`` (the local field) is
     what the dip is held against."""
-    from .procedure.vehicle import check_envelope, check_view
+    from .procedure.vehicle import check_vehicle
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
     samples, source = listen(device, seconds, progress)
-    judged, gyro_consistent = check_view(samples, reference)    # a vehicle's: the lean of its turns out
-    envelope, bound = check_envelope(judged, reference)
+    judged, gyro_consistent, envelope, bound = check_vehicle(samples, reference)   # a vehicle's: its lean out
     out = judge(judged, max_norm_variation, max_dip_spread, gyro_consistent, bound)
     out.update(envelope=envelope, reference=None if reference is None else reference.to_json())
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,

@@ -81,7 +81,7 @@ class VehicleRun:
         self.motion = m
         if m["tilt_deg"] > VEHICLE_MAX_TILT_DEG:
             self.excluded, self.active = True, False
-        elif not self.excluded and self.reference is not None and m["left_deg"] + m["right_deg"] >= MIN_VEHICLE_TURN_DEG:
+        elif not self.excluded and self.reference is not None and _turned(m):
             self.active = True
         if not (self.active and fit and complete(m)):   # nothing can end collection before the turns are complete
             return
@@ -181,50 +181,40 @@ class VehicleRun:
         return out
 
 
-def vehicle_motion(data):
-    """The ``motion`` of data that look like a vehicle's (tilts in the band, turns), else None."""
-    m = motion(data)
-    if m is None or m["tilt_deg"] > VEHICLE_MAX_TILT_DEG or m["left_deg"] + m["right_deg"] < MIN_VEHICLE_TURN_DEG:
-        return None
-    return m
+def _turned(m):
+    return m["left_deg"] + m["right_deg"] >= MIN_VEHICLE_TURN_DEG
 
 
-def check_view(samples, reference=None):
-    """For the health check: (samples, gyro verdict) to judge a vehicle's output by, the lean of its
-    turns taken out of the accelerometer and its gyro judged by its turns (an envelope fit of the
-    output as it is finds both; without a reference, the field's own median strength and dip stand
-    in); the samples as they are, and None, for other motion."""
+def check_vehicle(samples, reference=None):
+    """For the health check: (samples, gyro verdict, envelope, bound). On a vehicle's motion (tilts in
+    the band, turning) the samples to judge its output by have the lean of its turns taken out of
+    the accelerometer and its gyro judged by its turns (an envelope fit of the output as it is finds
+    both; without a reference, the field's own median strength and dip stand in); ``envelope`` is
+    the report's, ``bound`` a function of the verification metrics giving the heading bound over it.
+    Other motion: (samples, None, None, None)."""
     from ..reference import Reference
-    from ..solver.envelope import fit_envelope, without_lean
+    from ..solver.align import dip_angles
+    from ..solver.envelope import envelope_bound, envelope_seen, fit_envelope, without_lean
     from ..solver.stillness import accel_down
-    if vehicle_motion(samples) is None:
-        return samples, None
+    m = motion(samples)
+    if m is None or m["tilt_deg"] > VEHICLE_MAX_TILT_DEG or not _turned(m):
+        return samples, None, None, None
     if reference is None:
         X = np.asarray(samples.mag, float)
-        down = accel_down(samples.accel)
-        sines = np.sum(X * down, axis=1) / np.linalg.norm(X, axis=1)
         reference = Reference(float(np.median(np.linalg.norm(X, axis=1))),
-                              float(np.degrees(np.arcsin(np.median(sines)))), "measured")
+                              float(np.median(dip_angles(np.eye(3), np.zeros(3), X, accel_down(samples.accel)))),
+                              "measured")
+        dip = None
+    else:
+        dip = reference.dip_deg
     try:
         solution = fit_envelope(samples, reference)
-    except VnhostError:
-        return samples, None
-    return without_lean(samples, solution.velocity), solution.gyro_consistent
-
-
-def check_envelope(samples, reference=None):
-    """For the health check of a vehicle (``check_view``'s samples): (its ``envelope`` for the report,
-    a function of the verification metrics giving the heading bound over it); (None, None) for
-    other motion."""
-    from ..solver.envelope import envelope_bound, envelope_seen
-    from ..solver.stillness import accel_down
-    m = vehicle_motion(samples)
-    if m is None:
-        return None, None
-    envelope = envelope_seen(accel_down(samples.accel))
+    except VnhostError:   # judged as it is, over the envelope it shows
+        solution = None
+    judged = samples if solution is None else without_lean(samples, solution.velocity)
+    envelope = envelope_seen(accel_down(judged.accel))
     def bound(metrics):
-        return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], np.zeros((3, 3)), envelope,
-                              None if reference is None else reference.dip_deg)
+        return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], np.zeros((3, 3)), envelope, dip)
     out = envelope.to_json()
-    out["motion"] = m
-    return out, bound
+    out["motion"] = motion(judged)
+    return judged, None if solution is None else solution.gyro_consistent, out, bound
