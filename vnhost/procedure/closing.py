@@ -161,18 +161,20 @@ class Closing:
         """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
         self._take(messages)
         elapsed = now - self._verify_start
-        more = self.vehicle.active and len(self.samples) >= 3 and self.vehicle.verify_more(self._arrays(), elapsed)
+        data = self._arrays() if len(self.samples) >= 3 else None
+        turned = data is not None and self.vehicle.active and self.vehicle.verify_turned(data)
+        more = self.vehicle.active and data is not None and self.vehicle.verify_more(turned, elapsed)
         # (a last listen of a few ms would not move a virtual clock; a vehicle's verification goes on,
         # a second at a time, until its fresh data have turned far enough)
         if elapsed < VERIFY_SECONDS - 0.05 or more:
-            if len(self.samples) >= 3:
-                self._grow_verify_coverage(np.array([s[1] for s in self.samples], float))
+            if data is not None:
+                self._grow_verify_coverage(data.mag)
             self.progress = max(self.progress, int(PROGRESS["verify"] + VERIFY_PROGRESS_SPAN *
                                                    min(1.0, elapsed / VERIFY_SECONDS)))
             self.events.append(("verify", "coverage"))
             left = VERIFY_SECONDS - elapsed
             return self._wait(Listen(max(0.1, min(1.0, left)) if left > 0.05 else 1.0), self._verifying)
-        return self._verified(now)
+        return self._verified(now, data, turned)
 
     def _grow_verify_coverage(self, X):
         from ..solver.coverage import coverage
@@ -180,13 +182,12 @@ class Closing:
         cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
         self.coverage = cov
 
-    def _verified(self, now, messages=None, **_):
-        self._take(messages)
+    def _verified(self, now, data, turned):
+        """Verification's verdict on the fresh ``data`` (``turned``: a vehicle's turned far enough)."""
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
-        data = self._arrays()
         self.verification = v = self._verification(data)
-        if self.vehicle.active and not self.vehicle.verify_turned(data):
+        if self.vehicle.active and not turned:
             raise Failure("verification_no_motion", "the vehicle hardly turned while verifying (less than {:.0f} deg in "
                                                     "{:.0f} s): keep driving".format(VERIFY_TURN_DEG, VERIFY_MAX_SECONDS),
                           NotEnoughDataError)

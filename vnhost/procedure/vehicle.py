@@ -168,9 +168,9 @@ class VehicleRun:
         m = motion(data)
         return m is not None and m["left_deg"] + m["right_deg"] >= VERIFY_TURN_DEG
 
-    def verify_more(self, data, elapsed):
-        """Whether verification should go on: the fresh data have not turned far enough yet, and may still."""
-        return elapsed < VERIFY_MAX_SECONDS and not self.verify_turned(data)
+    def verify_more(self, turned, elapsed):
+        """Whether verification should go on: the fresh data have not ``turned`` far enough yet, and may still."""
+        return elapsed < VERIFY_MAX_SECONDS and not turned
 
     def report(self):
         """The report's ``envelope``: None unless the run was a vehicle's."""
