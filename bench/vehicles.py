@@ -72,7 +72,7 @@ def one(name, options, seed, independent=False):
     e = report.get("envelope")
     if report["solution"] is None or e is None:
         return row
-    envelope = Envelope(e["roll_deg"], e["pitch_deg"], e["roll_centre_deg"], e["pitch_centre_deg"])
+    envelope = Envelope.from_json(e)
     def over(C, B):
         return envelope_errors(world, np.asarray(C), np.asarray(B), envelope)
     true = over(report["solution"]["C"], report["solution"]["B"])

@@ -88,8 +88,7 @@ def over_envelope(world, solution, envelope):
     """The true heading errors of a report's ``solution`` over the report's ``envelope``."""
     from ..solver.envelope import Envelope
     from .envelope_truth import envelope_errors
-    e = Envelope(envelope["roll_deg"], envelope["pitch_deg"], envelope["roll_centre_deg"], envelope["pitch_centre_deg"])
-    return envelope_errors(world, np.array(solution["C"]), np.array(solution["B"]), e)
+    return envelope_errors(world, np.array(solution["C"]), np.array(solution["B"]), Envelope.from_json(envelope))
 
 
 def matrix(runs, variants=None, seed0=1, table=None):

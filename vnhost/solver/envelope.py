@@ -70,6 +70,11 @@ class Envelope:
     def max_tilt_deg(self):
         return math.hypot(abs(self.roll_centre_deg) + self.roll_deg, abs(self.pitch_centre_deg) + self.pitch_deg)
 
+    @classmethod
+    def from_json(cls, data):
+        """The Envelope a report's ``envelope`` (``to_json``) names."""
+        return cls(data["roll_deg"], data["pitch_deg"], data["roll_centre_deg"], data["pitch_centre_deg"])
+
     def to_json(self):
         return {"roll_deg": round(self.roll_deg, 2), "pitch_deg": round(self.pitch_deg, 2),
                 "roll_centre_deg": round(self.roll_centre_deg, 2) + 0.0, "pitch_centre_deg": round(self.pitch_centre_deg, 2) + 0.0,
