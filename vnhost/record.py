@@ -15,12 +15,12 @@ import logging
 
 import numpy as np
 
-from .procedure.streams import MAG_ACCEL_TYPES, STREAM_RATE, STREAM_TYPE
+from .procedure.streams import ascii_writes
+from .protocol import MAG_ACCEL_TYPES
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput,
                         MagCalControl, MagCompensation)
 
 log = logging.getLogger(__name__)
-
 
 
 class RawOutput:
@@ -52,10 +52,8 @@ class RawOutput:
                 d.write_register(wanted)
             if reg23 != MagCompensation():
                 d.write_register(MagCompensation())
-            if ador.ador not in MAG_ACCEL_TYPES:   # VNIMU too: with register 23 at identity its field is raw
-                d.write_register(AsyncDataOutputType(STREAM_TYPE, ador.port))
-            if rate.rate == 0:
-                d.write_register(AsyncDataOutputFrequency(STREAM_RATE, rate.port))
+            for value in ascii_writes(ador, rate, MAG_ACCEL_TYPES):   # VNIMU too: its field is raw here
+                d.write_register(value)
         except BaseException:
             self.restore()
             raise

@@ -13,7 +13,7 @@ from ..device import Device
 from ..errors import ProtocolError, RejectedError
 from ..procedure.backup import default_backup_dir
 from ..procedure.journal import Journal, in_process, recover as complete, state_dir as resolve_state_dir
-from .common import journal, keep, open_device, to_json
+from .common import keep, open_device, to_json
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, exits, json_option, number_option,
                       port_options, state_dir_option)
 from .reference import reference_options
@@ -85,7 +85,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     with open_device(port, baud, state_dir) as device:
         if device.info.serial_number is None:
             raise ProtocolError(NO_SERIAL_NUMBER)
-        runner = Runner(device, options, backup_dir, ui, port=port, journal=journal(state_dir),
+        runner = Runner(device, options, backup_dir, ui, port=port, journal=Journal(state_dir),
                         replug_grace=replug_grace)
         report = runner.run()
     ui.progress.done()
@@ -123,7 +123,7 @@ def apply(port, baud, path, persist, backup_dir, state_dir):
         raise RejectedError("{}: the solution is not a plausible hard/soft iron: {}".format(path, problem))
     with open_device(port, baud, state_dir) as device:
         backup, notes = apply_solution(device, C, B, backup_dir or default_backup_dir(state_dir), persist, port,
-                                       journal=journal(state_dir))
+                                       journal=Journal(state_dir))
     click.echo("applied {} to register 23{}; backup: {}".format(path, " and wrote flash" if persist else "", backup))
     for note in notes:
         click.echo("note: " + note)
@@ -139,7 +139,7 @@ def restore(port, baud, path, force, state_dir):
     """Write the registers of a backup file back (idempotent; verified by read-back)."""
     from ..procedure.runner import restore_backup
     with open_device(port, baud, state_dir) as device:
-        for line in restore_backup(device, path, force, journal=journal(state_dir), port=port):
+        for line in restore_backup(device, path, force, journal=Journal(state_dir), port=port):
             click.echo(line)
 
 

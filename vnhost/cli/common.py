@@ -13,7 +13,7 @@ import click
 from ..device import Device
 from ..errors import VnhostError
 from ..history import save
-from ..procedure.journal import Journal, recover
+from ..procedure.journal import recover
 from .options import from_env
 
 log = logging.getLogger("vnhost")
@@ -56,6 +56,3 @@ def open_device(port, baud, state_dir=None):
         raise
     return device
 
-
-def journal(state_dir=None):
-    return Journal(state_dir)

@@ -10,7 +10,8 @@ from ..errors import NoResponseError, NotEnoughDataError, ParseError
 from ..procedure.backup import decode_registers, restore_registers
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagCalControl,
                          MagCompensation, SerialBaudRate, register_class)
-from .common import journal, log, open_device, to_json
+from ..procedure.journal import Journal
+from .common import log, open_device, to_json
 from .options import Number, PORT_CODES, exits, json_option, number_option, port_options
 from .text import describe_async, describe_device, describe_register
 
@@ -97,7 +98,7 @@ def register_write(port, baud, no_verify, as_json, reg, values):
     except ParseError as exc:
         raise click.BadParameter(str(exc), param_hint="VALUES") from None
     with open_device(port, baud) as device:
-        entry = journal().begin("register write", device.info, port, {cls: device.read_register(cls)},
+        entry = Journal().begin("register write", device.info, port, {cls: device.read_register(cls)},
                                 device.generation, intent=["register {}".format(cls.id)])
         try:
             result = device.write_register(value, verify=not no_verify)

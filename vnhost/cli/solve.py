@@ -8,7 +8,8 @@ plot) are imported when the command runs, first thing in its body, so that ``--h
 import click
 
 from ..errors import ConfigError, RejectedError
-from .common import journal, log, open_device, to_json
+from ..procedure.journal import Journal
+from .common import log, open_device, to_json
 from .options import (MAX_SECONDS, PORT_CODES, Number, exits, json_option, number_option, port_options,
                       state_dir_option)
 from .text import describe_metrics, describe_solution
@@ -32,7 +33,7 @@ def record(port, baud, seconds, output, state_dir):
             progress.show(elapsed, "recording {:.0f}/{:.0f} s, {} samples, {}".format(
                 elapsed, seconds, len(mags), coverage_text(mags)))
         try:
-            samples, header = take(device, seconds, show, journal(state_dir), port)
+            samples, header = take(device, seconds, show, Journal(state_dir), port)
         finally:
             progress.done()
     write_samples(output, samples, header)

@@ -21,8 +21,9 @@ from ..solver.fit import PREDICTION_SIGMAS
 from .frames import raw_field
 from .validation import implausible
 
-#: source: "host", "onboard", "onboard+gravity" or "host-envelope" (a vehicle's); C, B for the raw field; predicted: degrees;
-#: rotation_cov: the mean square error of the rotation left in C (rad^2); why: a sentence.
+#: source: "host", "onboard", "onboard+gravity" or "host-envelope" (a vehicle's); C, B for the raw
+#: field; predicted: degrees; rotation_cov: the mean square error of the rotation left in C (rad^2);
+#: why: a sentence.
 Candidate = namedtuple("Candidate", "source C B predicted rotation_cov why")
 
 def heading_differences(a, b, dip_deg, grid=None):

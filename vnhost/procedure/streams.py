@@ -47,11 +47,19 @@ def stream_writes(saved, binary_paused=False):
     actions = []
     if binary_paused:
         actions += [Write(saved[cls].off(), True) for cls in BINARY_OUTPUTS if cls in saved and saved[cls].rate()]
-    if ador.ador not in LISTENED_TYPES:
-        actions.append(Write(AsyncDataOutputType(STREAM_TYPE, ador.port), True))
-    if rate.rate == 0:
-        actions.append(Write(AsyncDataOutputFrequency(STREAM_RATE, rate.port), True))
+    actions += [Write(value, True) for value in ascii_writes(ador, rate, LISTENED_TYPES)]
     return "ascii", actions
+
+
+def ascii_writes(ador, rate, types):
+    """The register values that make the ASCII output (``ador``, ``rate`` as found) one of ``types``
+    at a rate: VNYMR at STREAM_RATE where it is another type or off."""
+    out = []
+    if ador.ador not in types:
+        out.append(AsyncDataOutputType(STREAM_TYPE, ador.port))
+    if rate.rate == 0:
+        out.append(AsyncDataOutputFrequency(STREAM_RATE, rate.port))
+    return out
 
 
 def stream_restores(saved, changed):
