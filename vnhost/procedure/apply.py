@@ -10,7 +10,7 @@ leaves the output as found. Stepped by ``runner.Runner`` like the calibration ma
 from ..registers import HsiMode, HsiOutput, MagCalControl
 from .contract import Persist, Write
 from .frames import register23
-from .report import solution_json
+from .report import not_passed, solution_json
 from .transaction import Transaction
 
 ONBOARD_NOTE = "HSIOutput was 'use on-board'; it is now register 23 only, so register 47 no longer applies"
@@ -51,17 +51,9 @@ class Apply(Transaction):
         self._enter("persist", now)
         return self._run([Persist()], self._persisted, now)
 
-    def _persisted(self, now, replies):
-        self.persisted = True
-        return self._done(now)
-
-    def passed(self):
-        return self.failure is None and self.applied and self.abort_requested is None
-
     def report(self):
-        f, passed = self.failure, self.passed()
-        return {"status": "passed" if passed else ("aborted" if self.abort_requested else "failed"),
-                "reason": None if passed else (f.reason if f else "unknown"),
-                "message": "applied" if passed else (f.message if f else "stopped"),
+        passed = self.passed()
+        state, reason, message = ("passed", None, "applied") if passed else not_passed(self)
+        return {"status": state, "reason": reason, "message": message,
                 "solution": solution_json(self.solution), "applied": passed, "persisted": self.persisted,
                 "restored": self.restored, "backup": self.backup_path, "notes": list(self.notes)}

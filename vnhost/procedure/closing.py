@@ -244,6 +244,3 @@ class Closing:
             self.notes.append("the device was still moving when the settings were written to flash")
         return self._persist(now)
 
-    def _persisted(self, now, replies):
-        self.persisted = True
-        return self._done(now)

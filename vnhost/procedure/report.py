@@ -21,15 +21,21 @@ def solution_json(pair):
 
 def status(machine):
     """(status, reason, message) of a run: passed, or failed/aborted with the first failure's reason."""
-    m, f = machine, machine.failure
+    m = machine
     if m.passed():
         return "passed", None, (
             "dry run: the host fit predicts {:.2f} deg; nothing was written".format(m.predicted)
             if m.options.dry_run else "calibrated: the norm varies by {:.2f} % (half-range){}".format(
                 m.verification["norm_half_range_pct"], ", written to flash" if m.persisted else
                 ", not written to flash"))
+    return not_passed(m)
+
+
+def not_passed(machine):
+    """(status, reason, message) of a run that did not pass: failed or aborted, with its first failure's."""
+    f = machine.failure
     reason, message = (f.reason, f.message) if f else ("unknown", "stopped")
-    return ("aborted" if m.abort_requested else "failed"), reason, message
+    return ("aborted" if machine.abort_requested else "failed"), reason, message
 
 
 def build(machine):

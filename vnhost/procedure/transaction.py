@@ -67,7 +67,8 @@ class Transaction:
         self.events.append((phase, "phase " + phase))
 
     def passed(self):
-        raise NotImplementedError
+        """Whether the run succeeded: applied, with no failure and no abort."""
+        return self.failure is None and self.applied and self.abort_requested is None
 
     def report(self):
         raise NotImplementedError
@@ -142,6 +143,10 @@ class Transaction:
     def _done(self, now):
         self._enter("done", now)
         return Done(self.report())
+
+    def _persisted(self, now, replies):
+        self.persisted = True
+        return self._done(now)
 
     # ---- backup ------------------------------------------------------------------------------
 
