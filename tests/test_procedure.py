@@ -347,3 +347,20 @@ def test_a_vnimu_stream_is_switched_since_its_magnetometer_is_uncompensated():
     report = run["report"]
     assert report["status"] == "passed", report.get("message")
     assert run["true"]["heading_error_worst_deg"] < 0.5
+
+
+def test_a_device_without_register_3_is_refused_by_the_machine_before_anything_is_written():
+    """A host controller stepping the machine gets the reason, not the device's error: register 3 is
+    read as optional (None on a model without it) and the machine fails at identify."""
+    from vnhost.procedure.machine import Calibration, Done, Options, Read
+    from vnhost.procedure.backup import OPTIONAL
+    from vnhost.registers import FirmwareVersion, ModelNumber, SerialNumber
+    assert SerialNumber in OPTIONAL
+    machine = Calibration(Options(timeout=10.0))
+    action, replies = machine.start(0.0), {ModelNumber: ModelNumber("VN-100"), FirmwareVersion: FirmwareVersion("2.0.0.0")}
+    while isinstance(action, Read):
+        action = machine.step(0.0, reply=replies.get(action.cls))
+    assert isinstance(action, Done), action
+    report = action.report
+    assert report["reason"] == "no_serial_number" and "nothing was written" in report["message"]
+    assert not machine.written

@@ -10,7 +10,7 @@ import sys
 import click
 
 from ..device import Device
-from ..errors import ProtocolError, RejectedError
+from ..errors import RejectedError
 from ..procedure.backup import default_backup_dir
 from ..procedure.journal import Journal, in_process, recover as complete, state_dir as resolve_state_dir
 from .common import keep, open_device, to_json
@@ -18,13 +18,6 @@ from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, check_baud, ex
                       port_options, state_dir_option)
 from .reference import reference_options
 from .text import describe_report
-
-#: The one rule for a device that lacks register 3: ``info`` shows what it can and says what is
-#: missing; ``calibrate`` refuses before it writes anything, with this.
-NO_SERIAL_NUMBER = ("register 3 (Serial Number) is not on this device: calibrate needs it to tell the same "
-                    "device from another after a replug and to file its backup and history "
-                    "(vnhost info shows what the device has); nothing was written")
-
 
 @exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
        e65="rejected (verification failed, planar motion...); device restored",
@@ -83,8 +76,6 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     state_dir = resolve_state_dir(state_dir)
     backup_dir = backup_dir or default_backup_dir(state_dir)
     with open_device(port, baud, state_dir) as device:
-        if device.info.serial_number is None:
-            raise ProtocolError(NO_SERIAL_NUMBER)
         runner = Runner(device, options, backup_dir, ui, port=port, journal=Journal(state_dir),
                         replug_grace=replug_grace)
         report = runner.run()

@@ -17,7 +17,7 @@ import time
 from ..errors import ConfigError
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, BinaryOutput1, BinaryOutput2,
                          BinaryOutput3, CalculatedMagCal,
-                         CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation,
+                         CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation, SerialNumber,
                          register_class)
 
 #: What a calibration backs up, in the order a restore writes it back (47 is read-only: kept to fold).
@@ -25,7 +25,9 @@ from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, BinaryOu
 #: is never asked to carry both; a device without them (error 8) has them left out (``OPTIONAL``).
 BACKED_UP = (MagCompensation, MagCalControl, AsyncDataOutputType, AsyncDataOutputFrequency,
              BinaryOutput1, BinaryOutput2, BinaryOutput3, CommunicationProtocolControl, CalculatedMagCal)
-OPTIONAL = (BinaryOutput1, BinaryOutput2, BinaryOutput3)
+#: Registers a model may lack, read as None rather than failing: the binary outputs (left out of a
+#: backup) and register 3 (a calibration refuses without it, saying why: ``phases``).
+OPTIONAL = (BinaryOutput1, BinaryOutput2, BinaryOutput3, SerialNumber)
 FORMAT = 1
 FOLD_NOTE = ("register 47 cannot be written back: the backed-up on-board solution was folded into "
              "register 23 and HSIOutput set to register 23 only, which gives the same output")

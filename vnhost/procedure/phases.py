@@ -9,7 +9,7 @@ and the coverage in ``collection`` (a vehicle's in ``vehicle``), the limits in `
 
 import numpy as np
 
-from ..errors import NoDeviceError
+from ..errors import NoDeviceError, ProtocolError
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, firmware_generation)
 from .collection import completeness, enough, quick_fit, still_advice
@@ -17,6 +17,11 @@ from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
 from .limits import FIT_EVERY_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES, MIN_HOST_SECONDS, STREAM_SECONDS
 from .streams import stream_writes
+
+#: A device without register 3 (read as None: ``backup.OPTIONAL``) is refused before anything is written.
+NO_SERIAL_NUMBER = ("register 3 (Serial Number) is not on this device: calibrate needs it to tell the same "
+                    "device from another after a replug and to file its backup and history "
+                    "(vnhost info shows what the device has); nothing was written")
 
 #: Share of the progress bar collection may fill (from PROGRESS["collect"]), as it completes.
 COLLECT_PROGRESS_SPAN = 45
@@ -27,6 +32,8 @@ class Collecting:
 
     def _identified(self, now, replies):
         model, firmware, serial = replies
+        if serial is None:
+            raise Failure("no_serial_number", NO_SERIAL_NUMBER, ProtocolError)
         self.generation = firmware_generation(firmware.version)
         self.info = DeviceInfo(model.model, None, serial.serial_number, firmware.version, self.generation)
         return self._back_up(now)
