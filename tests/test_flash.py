@@ -103,12 +103,12 @@ def test_a_run_killed_in_its_rollback_after_wnv_has_flash_put_back_by_the_next_c
     def killed_in_rollback(value, verify=True):
         raise Killed()
     runner = Runner(device, Options(), os.path.join(state, "backups"), journal=Journal(state))
-    real_step = runner.machine._start_rollback
+    real_step = runner.machine._restore
 
-    def start_rollback(now, current47):
+    def restore(now, current47):
         device.write_register = killed_in_rollback
         return real_step(now, current47)
-    runner.machine._start_rollback = start_rollback
+    runner.machine._restore = restore
     with pytest.raises(Killed):
         runner.run()
     device.write_register = original

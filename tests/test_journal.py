@@ -157,7 +157,7 @@ def test_a_replugged_cable_under_a_stable_name_is_ridden_out_on_a_real_pty(tmp_p
     report = json.loads(out)
     assert proc.returncode == 0, err
     assert report["status"] == "passed" and "is back (serial number" in err
-    assert any("came back" in n for n in report["notes"]) and any("reset itself" in n for n in report["notes"])
+    assert any("came back" in n for n in report["notes"]) and any("rebooted on its own" in n for n in report["notes"])
     assert after["mag_cal_control"]["hsi_output"] == 1     # the verified calibration is in place
 
 

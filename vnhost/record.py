@@ -23,6 +23,7 @@ from .procedure.backup import restore_plan, same
 from .procedure.contract import Failure, Listen, Read, Write
 from .procedure.streams import ascii_writes
 from .procedure.transaction import Transaction
+from .procedure.transitions import RECORD
 from .protocol import MAG_ACCEL_TYPES
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput,
                         MagCalControl, MagCompensation)
@@ -39,6 +40,7 @@ class Recording(Transaction):
     44 still hold what was set, and write everything back; on any failure, a signal or a bug the
     same rollback as a calibration's."""
 
+    TRANSITIONS = RECORD
     PROGRESS = {"backup": 2, "raw": 4, "record": 5, "restore": 98}
     command = "record"
     intent = ("HSIMode off", "register 23 identity", "HSIOutput register 23 only",
@@ -65,8 +67,8 @@ class Recording(Transaction):
         self._enter("backup", now)
         return self._run([Read(cls) for cls in RECORD_BACKED_UP], self._backed_up_here, now)
 
-    def _backed_up_here(self, now, replies):
-        self.saved = dict(zip(RECORD_BACKED_UP, replies))
+    def _backed_up_here(self, now, got):
+        self.saved = dict(zip(RECORD_BACKED_UP, got.replies))
         reg44 = self.saved[MagCalControl]
         ador, rate = self.saved[AsyncDataOutputType], self.saved[AsyncDataOutputFrequency]
         self.raw = (reg44.replace(self.generation, mode=HsiMode.OFF, output=HsiOutput.REGISTER_23),
@@ -79,14 +81,14 @@ class Recording(Transaction):
         self.reg47_may_move = True     # the estimator ran until 44 was written: 47 is read before a rollback
         return self._run([Write(v, True) for v in writes], self._raw_set, now)
 
-    def _raw_set(self, now, replies):
+    def _raw_set(self, now, got):
         self._enter("record", now)
         self._start = self._heard = now
-        return self._wait(Listen(min(0.5, self.seconds)), self._listened)
+        return self._run([Listen(min(0.5, self.seconds))], self._listened, now)
 
-    def _listened(self, now, messages=None, **_):
+    def _listened(self, now, got):
         t, mag, accel, gyro = self.taken
-        for message in messages or []:
+        for message in got.messages or []:
             values = message.values
             if "mag" not in values or message.kind == "BIN":
                 continue
@@ -101,25 +103,25 @@ class Recording(Transaction):
         self.progress = max(self.progress, int(5 + 90 * min(1.0, elapsed / self.seconds)))
         self.events.append(("record", "progress"))
         if elapsed < self.seconds - 1e-6:
-            return self._wait(Listen(min(0.5, self.seconds - elapsed)), self._listened)
+            return self._run([Listen(min(0.5, self.seconds - elapsed))], self._listened, now)
         return self._run([Read(type(v)) for v in self.raw], self._still_raw, now)
 
-    def _still_raw(self, now, replies):
-        for value, now_held in zip(self.raw, replies):
+    def _still_raw(self, now, got):
+        for value, now_held in zip(self.raw, got.replies):
             if not same(now_held, value):
                 raise Failure("device_reset", "register {} changed during the recording (did the device reset?): "
                                               "the samples are not all raw; nothing was kept".format(type(value).id),
                               ProtocolError)
         self._enter("restore", now)
-        return self._run([Read(CalculatedMagCal)], self._restore, now)
+        return self._run([Read(CalculatedMagCal)], self._read47_at_end, now)
 
-    def _restore(self, now, replies):
-        plan, note = restore_plan(self.saved, self.generation, replies[0])
+    def _read47_at_end(self, now, got):
+        plan, note = restore_plan(self.saved, self.generation, got.replies[0])
         if note:
             self.notes.append(note)
         return self._run([Write(v, True) for v in plan], self._restored_all, now)
 
-    def _restored_all(self, now, replies):
+    def _restored_all(self, now, got):
         self.applied = self.restored = True
         return self._done(now)
 

@@ -12,6 +12,7 @@ from .contract import Persist, Write
 from .frames import register23
 from .report import not_passed, solution_json
 from .transaction import Transaction
+from .transitions import APPLY
 
 ONBOARD_NOTE = "HSIOutput was 'use on-board'; it is now register 23 only, so register 47 no longer applies"
 
@@ -19,6 +20,7 @@ ONBOARD_NOTE = "HSIOutput was 'use on-board'; it is now register 23 only, so reg
 class Apply(Transaction):
     """Write (C, B) to the device ``info`` (a DeviceInfo) identifies; ``persist``: WNV after."""
 
+    TRANSITIONS = APPLY
     PROGRESS = {"backup": 10, "apply": 50, "persist": 90}
     command = "apply"
     rides_out = False
@@ -42,7 +44,7 @@ class Apply(Transaction):
         self.applied_values = (value, control)
         return self._run([Write(value, True), Write(control, True)], self._applied, now)
 
-    def _applied(self, now, replies):
+    def _applied(self, now, got):
         self.applied = True
         if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
             self.notes.append(ONBOARD_NOTE)

@@ -2,25 +2,23 @@
 
 A mixin of ``machine.Calibration`` (whose ``__init__`` holds all the state). Solve takes the
 collected samples back to the raw field (``frames``), refuses what the data cannot support, and
-lets ``choice`` pick among the validated candidates; apply writes register 23 (``frames``) and
+lets ``choice`` pick among the validated candidates (what a sphere's and a vehicle's solve and
+verification do differently is the run's ``rules``, ``judging``); apply writes register 23 (``frames``) and
 HSIOutput; verify judges fresh data with ``validation``'s one pass rule; persist asks for stillness,
 checks that registers 23 and 44 still hold what was verified, and sends WNV.
 """
 
 import numpy as np
 
-from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError, RejectedError
+from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError
 from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
 from .backup import same
-from .collection import held_still
-from .choice import alignment_report, candidates, choose, uncertain
+from .choice import choose
 from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
 from .frames import register23, to_raw
-from .limits import (MIN_SOLVE_SAMPLES, MIN_VERIFY_GRID_PCT, MIN_VERIFY_SAMPLES, STILL_RATE, STILL_WAIT_SECONDS,
-                     VERIFY_MAX_HELD_SECONDS, VERIFY_SECONDS)
+from .limits import MIN_SOLVE_SAMPLES, MIN_VERIFY_GRID_PCT, MIN_VERIFY_SAMPLES, STILL_RATE, STILL_WAIT_SECONDS, VERIFY_SECONDS
 from .streams import stream_restores
-from .validation import failed_words, implausible, verification
-from .vehicle import VERIFY_MAX_SECONDS, VERIFY_TURN_DEG
+from .validation import failed_words, verification
 
 #: Share of the progress bar verification may fill (from PROGRESS["verify"]), as its seconds pass.
 VERIFY_PROGRESS_SPAN = 19
@@ -37,8 +35,6 @@ class Closing:
 
     def _solve(self, now, reg47):
         from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
-        from ..solver.align import refusal
-        from ..solver.fit import PlanarMotion
         self._enter("solve", now)
         data = self.collection_data = self._arrays()
         raw_data = self.collected = self._raw_samples(data)
@@ -49,79 +45,27 @@ class Closing:
                               len(raw_data), turned, MIN_SOLVE_SAMPLES, MIN_SWEEP_DEG), NotEnoughDataError)
         if reg47 is not None:
             self.onboard_raw = self._frame_raw(np.array(reg47.C), np.array(reg47.B))
-        if self.vehicle.active:
-            return self._vehicle_solve(now, raw_data)
-        if self.host is None:
-            # one observability test for every source: what the host fit cannot support, the on-board
-            # solution is not taken from either
-            refusal = self.host_refusal or RejectedError("not enough data for a host fit")
-            if isinstance(refusal, PlanarMotion):
-                if self.options.allow_offsets_only:
-                    return self._offsets_only(now, raw_data)
-                raise Failure("planar_motion", "{}{}".format(refusal, "; on a vehicle, which cannot be turned so: give "
-                              "--field-strength G --dip DEG (or --location LAT,LON) to calibrate over its envelope, or "
-                              "--allow-offsets-only for the offsets in the plane of its turns; nothing was applied"
-                              if self.vehicle.unreferenced else ""))
-            if self.vehicle.unreferenced:   # a vehicle's motion without the field: what a driver can do instead
-                raise Failure("host_fit_refused", "a vehicle's motion, " + self.vehicle.advice() + "; nothing was applied")
-            raise Failure("host_fit_refused", "{}; the on-board solution is not judged on data that cannot "
-                                              "support a fit".format(refusal))
-        self.host_raw = (self.host.C, self.host.B) if self.options.dry_run else \
-            self._frame_raw(self.host.C, self.host.B)
-        fault = refusal(self.host.alignment)
-        if fault:
-            raise Failure("rotation_implausible", fault)
-        self.candidates, notes = candidates(self.host, self.host_raw, self.onboard_raw, raw_data)
-        self.alignment = alignment_report(self.host.alignment, self.host.model == 12)
-        self.notes.extend(notes)
-        self._choose(lambda reason: reason, lambda best: uncertain(best, self.alignment, self.options.max_predicted))
-        if self.options.dry_run:
-            return self._dry_run_done(now, raw_data)
-        return self._apply(now)
+        return self.rules.solve(self, now, raw_data)
 
-    def _vehicle_solve(self, now, raw_data):
-        """A vehicle's solution: the envelope fit's candidates (procedure.vehicle), judged over its envelope."""
-        reg23 = self.saved[MagCompensation]
-        onboard = self.onboard_raw
-        problem = onboard is not None and implausible(*onboard, raw=raw_data.mag)
-        if problem:
-            self.notes.append("the on-board solution fails validation: " + problem)
-            onboard = None
-        self.candidates, notes = self.vehicle.solve(raw_data, (np.array(reg23.C), np.array(reg23.B)), onboard)
-        self.notes.extend(notes)
-        self.host_raw = (self.candidates[0].C, self.candidates[0].B)
-        problem = implausible(*self.host_raw, raw=raw_data.mag)
-        if problem:
-            raise Failure("host_invalid", "the vehicle's envelope fit fails validation: " + problem)
-        self._choose(lambda reason: self.vehicle.none_allowed(self.options.source, reason, notes),
-                     lambda best: self.vehicle.uncertain(best, self.options.max_predicted))
-        return self._dry_run_done(now, raw_data) if self.options.dry_run else self._apply(now)
-
-    def _choose(self, none_allowed, uncertain_words):
+    def _choose(self, rules, notes):
         """The candidate ``--source`` allows with the smallest prediction becomes the solution to
-        write (``choice.choose``), or a Failure: none is allowed (``none_allowed(reason)`` says why),
-        or its prediction is over ``--max-predicted`` (``uncertain_words(best)``)."""
+        write (``choice.choose``), or a Failure: none is allowed (``rules.none_allowed`` says why,
+        ``notes``: the solve's), or its prediction is over ``--max-predicted`` (``rules.uncertain``)."""
         best, reason = choose(self.candidates, self.options.source)
         if best is None:
             self.source, self.source_reason = None, reason
             raise Failure("onboard_invalid" if self.options.source == "onboard" else "host_invalid",
-                          none_allowed(reason))
+                          rules.none_allowed(self, reason, notes))
         self.solution, self.source, self.source_reason = (best.C, best.B), best.source, reason
         self.rotation_cov, self.predicted = best.rotation_cov, best.predicted
         self.predictions = {c.source: c.predicted for c in self.candidates}
         if best.predicted > self.options.max_predicted:
-            raise Failure("heading_uncertain", uncertain_words(best), NotEnoughDataError)
+            raise Failure("heading_uncertain", rules.uncertain(self, best), NotEnoughDataError)
 
     def _verification(self, data, C=None, B=None):
-        gyro_consistent, bound = (self.alignment or {}).get("gyro_consistent"), None
-        # the accelerometer's bias and lever arm the collection found, out of the fresh data's vertical too
-        accelerometer = ((self.host.alignment or {}).get("accelerometer") if self.host is not None else None)
-        if self.vehicle.active:   # a vehicle's vertical: the lean of its turns out, its gyro judged by its turns
-            data, gyro_consistent = self.vehicle.for_vertical(data)
-            bound = lambda m: self.vehicle.verification(m, self.rotation_cov)   # over its envelope
-            accelerometer = None
+        data, gyro_consistent, bound, accelerometer, planar = self.rules.vertical(self, data)
         return verification(data, C, B, self.options, rotation_cov=self.rotation_cov, gyro_consistent=gyro_consistent,
-                            planar=self.offsets_only or self.vehicle.active, bound=bound, accelerometer=accelerometer)
+                            planar=planar, bound=bound, accelerometer=accelerometer)
 
     def _dry_run_done(self, now, raw_data):
         """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
@@ -160,27 +104,19 @@ class Closing:
         self.applied_values = (value, output)
         return self._run([Write(value, True), Write(output, True)], self._applied, now)
 
-    def _applied(self, now, replies):
+    def _applied(self, now, got):
         self.applied = True
         self._enter("verify", now)
         self.samples = []
         self._verify_start = now
-        return self._wait(Listen(1.0), self._verifying)
+        return self._run([Listen(1.0)], self._verifying, now)
 
-    def _verifying(self, now, messages=None, **_):
+    def _verifying(self, now, got):
         """Fresh data for VERIFY_SECONDS, a second at a time so that a front end can show it coming."""
-        self._take(messages)
+        self._take(got.messages)
         elapsed = now - self._verify_start
         data = self._arrays() if len(self.samples) >= 3 else None
-        turned = data is not None and self.vehicle.active and self.vehicle.verify_turned(data)
-        more = self.vehicle.active and data is not None and self.vehicle.verify_more(turned, elapsed)
-        if not self.vehicle.active and not self.offsets_only and data is not None and elapsed < VERIFY_MAX_HELD_SECONDS:
-            # a slow motion (AN012's revolutions at a calm rate) has not yet shown the fresh data enough of
-            # the sphere: listen on, up to VERIFY_MAX_HELD_SECONDS, rather than judge too little; a device
-            # held still all along is not going to (collection.held_still): judged now on held-out data
-            more = (self.coverage or {}).get("grid_filled_pct", 0.0) < MIN_VERIFY_GRID_PCT and \
-                not held_still(data.t if data.t is not None else [s[0] for s in self.samples], data.mag,
-                               np.zeros(3), moved_deg=0.0)
+        turned, more = self.rules.listen_more(self, data, elapsed)
         # (a last listen of a few ms would not move a virtual clock; a vehicle's verification goes on,
         # a second at a time, until its fresh data have turned far enough)
         if elapsed < VERIFY_SECONDS - 0.05 or more:
@@ -190,7 +126,7 @@ class Closing:
                                                    min(1.0, elapsed / VERIFY_SECONDS)))
             self.events.append(("verify", "coverage"))
             left = VERIFY_SECONDS - elapsed
-            return self._wait(Listen(max(0.1, min(1.0, left)) if left > 0.05 else 1.0), self._verifying)
+            return self._run([Listen(max(0.1, min(1.0, left)) if left > 0.05 else 1.0)], self._verifying, now)
         return self._verified(now, data, turned)
 
     def _held_out_verification(self, fresh_grid):
@@ -229,17 +165,7 @@ class Closing:
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
         self.verification = v = self._verification(data)
-        if self.vehicle.active and not turned:
-            raise Failure("verification_no_motion", "the vehicle hardly turned while verifying (less than {:.0f} deg in "
-                                                    "{:.0f} s): keep driving".format(VERIFY_TURN_DEG, VERIFY_MAX_SECONDS),
-                          NotEnoughDataError)
-        if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT and not (self.offsets_only or self.vehicle.active):
-            held = self._held_out_verification(v["grid_filled_pct"])
-            if held is None:
-                raise Failure("verification_no_motion", "the device hardly moved while verifying ({:.0f} % of the "
-                                                        "sphere): keep turning it".format(v["grid_filled_pct"]),
-                              NotEnoughDataError)
-            self.verification = v = held
+        self.verification = v = self.rules.judged(self, v, turned)   # the held-out data's where the fresh are too few
         if v["dip_spread_deg"] is None and v["vertical"] is not None:
             self.notes.append("verification could not judge the dip angle: the vertical could not be tracked "
                               "({} trusted samples; the gyro {})".format(
@@ -248,19 +174,19 @@ class Closing:
         if not v["passed"]:
             raise Failure("verification_failed", "verification failed: " + "; ".join(failed_words(v, self.options)))
         if not self.options.persist:
-            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
+            return self._run(self._stream_restores(), self._ended, now)
         self._enter("persist", now)
         if self.options.confirm:
-            return self._wait(Prompt("persist", "Hold the device still, then press Enter to save the calibration "
-                                                "to flash (WNV), or type n to keep it only until the next reset."),
-                              self._confirmed)
+            return self._run([Prompt("persist", "Hold the device still, then press Enter to save the calibration "
+                                                "to flash (WNV), or type n to keep it only until the next reset.")],
+                             self._confirmed, now)
         self._still_since = now
-        return self._wait(Listen(1.0), self._still)
+        return self._run([Listen(1.0)], self._still, now)
 
-    def _confirmed(self, now, answer=None, **_):
-        if answer in ("no", "n"):
+    def _confirmed(self, now, got):
+        if got.answer in ("no", "n"):
             self.notes.append("not written to flash, as asked: the calibration lasts until the next reset")
-            return self._run(self._stream_restores(), lambda now, _r: self._done(now), now)
+            return self._run(self._stream_restores(), self._ended, now)
         return self._persist(now)
 
     def _stream_restores(self):
@@ -273,18 +199,18 @@ class Closing:
         return self._run(self._stream_restores() + [Read(MagCompensation), Read(MagCalControl)],
                          self._still_applied, now)
 
-    def _still_applied(self, now, replies):
-        reg23, reg44 = replies[-2:]
+    def _still_applied(self, now, got):
+        reg23, reg44 = got.replies[-2:]
         if not same(reg23, self.applied_values[0]) or reg44 != self.applied_values[1]:
-            raise Failure("device_reset", "the device reverted its registers after verification (did it reset?): "
+            raise Failure("device_reset", "the device reverted its registers after verification (did it reboot?): "
                                           "nothing was written to flash", ProtocolError)
         return self._run([Persist()], self._persisted, now)
 
-    def _still(self, now, messages=None, **_):
-        rates = [np.linalg.norm(m.values["gyro"]) for m in messages or [] if "gyro" in m.values]
+    def _still(self, now, got):
+        rates = [np.linalg.norm(m.values["gyro"]) for m in got.messages or [] if "gyro" in m.values]
         if rates and max(rates) > STILL_RATE and now - self._still_since < STILL_WAIT_SECONDS:
             self.events.append(("persist", "hold still"))
-            return self._wait(Listen(1.0), self._still)
+            return self._run([Listen(1.0)], self._still, now)
         if rates and max(rates) > STILL_RATE:
             self.notes.append("the device was still moving when the settings were written to flash")
         return self._persist(now)

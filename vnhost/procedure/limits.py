@@ -54,4 +54,4 @@ DEFAULT_MAX_DIP_SPREAD_DEG = 0.5      # the dip angle may spread this much net o
 # ---- persist and resets -------------------------------------------------------------------------
 STILL_RATE = 0.2              # rad/s: held still enough for WNV
 STILL_WAIT_SECONDS = 5.0      # how long the operator is given to hold it still
-MAX_RESETS = 3                # spontaneous resets ridden out in one run before it fails
+MAX_REBOOTS = 3               # the device's own reboots ridden out in one run before it fails

@@ -9,13 +9,14 @@ register 23 only), reset (HSIMode 2, then RUN, read back), collect (until the da
 the time is up), stop (HSIMode 0), solve (read register 47, fit on the host, validate, choose),
 apply (register 23 composed with what was there; HSIOutput register 23 only), verify (fresh data:
 norm and dip spread), persist (WNV, after asking for stillness), then the report. Any failure after
-the backup goes through rollback, which writes the backup back (or its folded equivalent). Every
-transition goes through ``_enter``; the first failure's reason is kept; progress never reaches 100
-before the result is verified and applied.
+the first write goes through rollback, which writes the backup back (or its folded equivalent). Every
+transition goes through ``_enter``, which refuses one that ``transitions.CALIBRATE`` (the table of
+which phase may follow which) does not list; the first failure's reason is kept; progress never
+reaches 100 before the result is verified and applied.
 
 This module holds the calibration's state and what is its own in the mechanics of a
 ``transaction.Transaction`` (the backup, the sequencing, the rollback, shared with ``vnhost
-apply``): a reset ridden out, the link's error 12; the phases themselves are in
+apply``): a reboot of the device ridden out, the link's error 12; the phases themselves are in
 ``procedure.phases`` (identify to stop) and ``procedure.closing`` (solve to persist).
 """
 
@@ -24,14 +25,16 @@ import math
 from ..errors import DeviceError, ProtocolError
 from ..registers import FirmwareVersion, MagCompensation, ModelNumber, SerialNumber
 from .closing import Closing
+from .judging import SPHERE, VEHICLE
 from .collection import Coverage
 from .contract import (PHASES, PROGRESS, Done, Failure, Listen, Options, Persist, Prompt, Read, SaveBackup,
                        Write)
-from .limits import MAX_RESETS, MIN_BINS_HOST, TARGET_PREDICTED_DEG, VERIFY_SECONDS
+from .limits import MAX_REBOOTS, MIN_BINS_HOST, TARGET_PREDICTED_DEG, VERIFY_SECONDS
 from .phases import Collecting
 from .report import build as build_report
 from .streams import binary_pausable, stream_rate
 from .transaction import Transaction
+from .transitions import CALIBRATE
 from .vehicle import VehicleRun
 from .validation import implausible
 
@@ -44,6 +47,7 @@ __all__ = ["Calibration", "PHASES", "PROGRESS", "Done", "Failure", "Listen", "Op
 class Calibration(Collecting, Closing, Transaction):
     """One run of the procedure. Call ``start(now)``, then ``step(now, ...)`` with each result."""
 
+    TRANSITIONS = CALIBRATE
     PROGRESS = PROGRESS
     command = "calibrate"
     intent = ("asynchronous output with the magnetometer if it has none", "HSIOutput register 23 only",
@@ -53,7 +57,7 @@ class Calibration(Collecting, Closing, Transaction):
     def __init__(self, options=None, port=None):
         super().__init__(port)
         self.options = options or Options()
-        self.resets = 0               # spontaneous resets ridden out
+        self.reboots = 0              # the device's own reboots ridden out
         self.samples = []             # (t, mag, accel, gyro) during collection, then verification
         self.collected = None         # Samples of the raw field collected, once solved (for the history)
         self.predictions = {}         # source -> predicted heading error of each candidate, degrees
@@ -97,6 +101,12 @@ class Calibration(Collecting, Closing, Transaction):
     def report(self):
         return build_report(self)
 
+    @property
+    def rules(self):
+        """How the run is judged (``procedure.judging``): over a vehicle's envelope once its motion is
+        recognised with the local field given, else AN012's sphere."""
+        return VEHICLE if self.vehicle.active else SPHERE
+
     def stream_rate(self):
         """Samples per second of the output listened to."""
         return stream_rate(self.saved, self.stream)
@@ -107,20 +117,20 @@ class Calibration(Collecting, Closing, Transaction):
         self._enter("identify", now)
         return self._run([Read(ModelNumber), Read(FirmwareVersion), Read(SerialNumber)], self._identified, now)
 
-    def device_reset(self, now):
-        """The runner saw the device reset on its own (it fell silent, then its registers read back
+    def device_rebooted(self, now):
+        """The runner saw the device reboot on its own (it fell silent, then its registers read back
         their flash values). Before anything was written: start again. Before the solution is
-        applied: write back what the reset undid (register 23 as found, the asynchronous output,
+        applied: write back what the reboot undid (register 23 as found, the asynchronous output,
         HSIOutput, the estimator's reset) and collect afresh. After it: fail and roll back, since
         what was verified is no longer what the device holds. Returns the next action."""
-        self.resets += 1
+        self.reboots += 1
         solution_sent = self.phase == "apply" and bool(self._replies)
-        self._queue, self._in_run, self._after = [], False, None
+        self._drop_pending()
         if self.phase in ("rollback", "done"):
             return None
-        if self.resets > MAX_RESETS or solution_sent or self.phase in ("verify", "persist"):
-            return self._fail(now, Failure("device_reset", self._reset_failure_words(), ProtocolError))
-        self.notes.append("the device reset itself during {} (t = {:.1f} s); what the reset undid was written "
+        if self.reboots > MAX_REBOOTS or solution_sent or self.phase in ("verify", "persist"):
+            return self._fail(now, Failure("device_reset", self._reboot_failure_words(), ProtocolError))
+        self.notes.append("the device rebooted on its own during {} (t = {:.1f} s); what the reboot undid was written "
                           "again{}".format(self.phase, now, " and collection started afresh"
                                            if self.phase in ("reset", "collect", "stop", "solve", "apply") else ""))
         if self.phase in ("identify", "backup") or not self.written:
@@ -129,14 +139,18 @@ class Calibration(Collecting, Closing, Transaction):
         if self.phase == "stream":
             return self._open_stream(now)
         self._forget_collection()
-        self.events.append((self.phase, "device reset"))
+        self.events.append((self.phase, "device rebooted"))
         actions = [Write(self.saved[MagCompensation], True)] + self._stream_writes()
-        return self._run(actions, lambda now, _r: self._prepare(now), now)
+        return self._run(actions, self._rewritten, now)
 
-    def _reset_failure_words(self):
-        if self.resets > MAX_RESETS:
-            return "the device reset itself {} times during the run".format(self.resets)
-        return ("the device reset itself during {} (after the solution was applied nothing it verified can be "
+    def _rewritten(self, now, got):
+        """What the reboot undid is written again: the estimator is prepared afresh."""
+        return self._prepare(now)
+
+    def _reboot_failure_words(self):
+        if self.reboots > MAX_REBOOTS:
+            return "the device rebooted on its own {} times during the run".format(self.reboots)
+        return ("the device rebooted on its own during {} (after the solution was applied nothing it verified can be "
                 "trusted): rolled back, nothing written to flash".format(self.phase))
 
     def _forget_collection(self):
@@ -145,7 +159,7 @@ class Calibration(Collecting, Closing, Transaction):
         self.predicted, self.host, self._last_fit = math.inf, None, -math.inf
         self.verdicts, self._hopeless_since = [], None
         self._last_held_fit, self._was_held = None, False
-        self.seen.forget()   # what was seen before the reset is not in the samples any more
+        self.seen.forget()   # what was seen before the reboot is not in the samples any more
         self.vehicle = VehicleRun(self.options.reference)
 
     def _reply_handled(self, now, reply):
@@ -156,7 +170,7 @@ class Calibration(Collecting, Closing, Transaction):
             self.binary_paused = True
             self.notes.append("the binary outputs were paused during the run: the link could not carry the "
                               "ASCII output beside them (error 12); they are restored after")
-            self._queue, self._in_run, self._after = [], False, None
+            self._drop_pending()
             return self._open_stream(now)
         return None
 

@@ -1,10 +1,11 @@
-"""The calibration machine's first phases: identify, stream, prepare, reset, collect, stop.
+"""The calibration machine's first phases: identify, stream, prepare, reset (the estimator's), collect, stop.
 
 A mixin of ``machine.Calibration`` (whose ``__init__`` holds all the state): each method is one
-phase's entry or the handler of what a phase asked for, and hands on through ``_enter``, ``_run``
-and ``_wait``; the backup between identify and stream is ``transaction``'s. What these phases
+phase's entry (``_x(now)``) or a step (``_x(now, got)``: what the phase asked for came back),
+and hands on through ``_enter`` and ``_run``; the backup between identify and stream is ``transaction``'s. What these phases
 judge by is pure and lives elsewhere: the output listened to in ``streams``, the completion rule
-and the coverage in ``collection`` (a vehicle's in ``vehicle``), the limits in ``limits``.
+and the coverage in ``collection`` (a vehicle's in ``vehicle``), which of the two judges the run in
+``judging`` (the machine's ``rules``), the limits in ``limits``.
 """
 
 import numpy as np
@@ -13,11 +14,11 @@ from ..errors import NoDeviceError, ProtocolError
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, firmware_generation)
 from .choice import alignment_report
-from .collection import Collected, completeness, enough, gyro_verdict, held_still, hopeless, quick_fit, still_advice
+from .collection import Collected, gyro_verdict, held_still, quick_fit, still_advice
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
 from .limits import (FIT_EVERY_SECONDS, HELD_SECONDS, HOPELESS_CONFIRM_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES,
-                     MIN_HOST_SECONDS, STREAM_SECONDS)
+                     STREAM_SECONDS)
 from .streams import stream_writes
 
 #: A device without register 3 (read as None: ``backup.OPTIONAL``) is refused before anything is written.
@@ -32,8 +33,8 @@ COLLECT_PROGRESS_SPAN = 45
 class Collecting:
     """Identify to stop (see the module docstring)."""
 
-    def _identified(self, now, replies):
-        model, firmware, serial = replies
+    def _identified(self, now, got):
+        model, firmware, serial = got.replies
         if serial is None:
             raise Failure("no_serial_number", NO_SERIAL_NUMBER, ProtocolError)
         self.generation = firmware_generation(firmware.version)
@@ -56,11 +57,10 @@ class Collecting:
                                        "(register 6 = {}); a dry run changes nothing".format(ador))
         if actions:
             self.written = True
-            return self._run(actions, lambda now, _r: self._wait(Listen(STREAM_SECONDS), self._streamed), now)
-        return self._wait(Listen(STREAM_SECONDS), self._streamed)
+        return self._run(actions + [Listen(STREAM_SECONDS)], self._streamed, now)
 
-    def _streamed(self, now, messages=None, **_):
-        mags = [m.values["mag"] for m in messages or [] if "mag" in m.values]
+    def _streamed(self, now, got):
+        mags = [m.values["mag"] for m in got.messages or [] if "mag" in m.values]
         if len(mags) < 3:
             raise Failure("no_stream", "no asynchronous magnetometer output arrived in {:.0f} s".format(STREAM_SECONDS),
                           NoDeviceError)
@@ -72,12 +72,16 @@ class Collecting:
         if self.options.dry_run:
             return self._start_collect(now)
         if self.options.interactive:
-            return self._wait(Prompt("start", "Make sure the device is in a magnetically clean environment "
+            return self._run([Prompt("start", "Make sure the device is in a magnetically clean environment "
                                               "(several feet from re-bar, desks, chairs, structural steel) and "
-                                              "ready to be rotated, then press Enter."), self._prepare)
+                                              "ready to be rotated, then press Enter.")], self._ready, now)
         return self._prepare(now)
 
-    def _prepare(self, now, answer=None, **_):
+    def _ready(self, now, got):
+        """The person said the device is ready to be turned (any answer: Ctrl-C is a signal)."""
+        return self._prepare(now)
+
+    def _prepare(self, now):
         self._enter("prepare", now)
         control = self.saved[MagCalControl]
         wanted = control.replace(self.generation, output=HsiOutput.REGISTER_23)
@@ -88,14 +92,14 @@ class Collecting:
         """Register 44 with HSIMode ``mode`` and HSIOutput register 23 only, at the run's converge rate."""
         return MagCalControl.build(mode, HsiOutput.REGISTER_23, self.options.converge_rate, self.generation)
 
-    def _prepared(self, now, replies):
+    def _prepared(self, now, got):
         self._enter("reset", now)
-        self.reset_done = True
+        self.estimator_reset = True
         return self._run([Write(self._control(HsiMode.RESET), True), Write(self._control(HsiMode.RUN), True)],
-                         self._reset, now)
+                         self._estimator_restarted, now)
 
-    def _reset(self, now, replies):
-        if replies[-1].mode(self.generation) is not HsiMode.RUN:
+    def _estimator_restarted(self, now, got):
+        if got.replies[-1].mode(self.generation) is not HsiMode.RUN:
             raise Failure("estimator_not_running", "register 44 did not read back HSIMode RUN after the reset")
         return self._start_collect(now)
 
@@ -103,10 +107,11 @@ class Collecting:
         self._enter("collect", now)
         self._collect_start = now
         self.events.append(("collect", "rotate"))
-        return self._wait(Listen(1.0), self._collected)
+        return self._run([Listen(1.0)], self._collected, now)
 
-    def _collected(self, now, messages=None, answer=None, **_):
-        self._take(messages)
+    def _collected(self, now, got):
+        answer = got.answer
+        self._take(got.messages)
         elapsed = now - self._collect_start
         if now - self._last_fit >= FIT_EVERY_SECONDS and len(self.samples) >= MIN_FIT_SAMPLES:
             self._last_fit = now
@@ -121,17 +126,8 @@ class Collecting:
                 self.alignment = alignment_report(self.host.alignment, False)
             self.notes.append("collection stopped after {:.0f} s: the data so far cannot pass".format(elapsed))
             raise Failure(verdict.reason, verdict.message, verdict.kind)
-        wait_for_onboard = self.options.source == "onboard" and not self.options.dry_run
-        if self.vehicle.active:   # a vehicle's completion rule (procedure.vehicle)
-            done_now = self.vehicle.enough(elapsed, MIN_HOST_SECONDS, self.options.max_predicted)
-        elif not self.options.interactive and self.vehicle.stop_unreferenced(elapsed, self.options.allow_offsets_only):
-            done_now = True       # a vehicle without the local field: refused as planar, saying what to give (at a
-                                  # terminal, as every early refusal, the person is told and the run goes on)
-        else:
-            done_now = enough(self.coverage, self.predicted, elapsed, wait_for_onboard, self.reg47_history, now)
-        limit = self.vehicle.time_limit(self.options.timeout)   # a vehicle's is longer (procedure.vehicle)
-        held = not (done_now or self.vehicle.active or wait_for_onboard) and elapsed >= MIN_HOST_SECONDS and \
-            self._held()
+        done_now, held = self.rules.complete(self, elapsed, now)
+        limit = self.rules.time_limit(self)
         if answer == "enter" or elapsed >= limit or done_now or held:
             if held:
                 self.notes.append("collection ended after {:.0f} s: the device was held still for {:.0f} s after "
@@ -141,8 +137,7 @@ class Collecting:
             elif elapsed >= limit:
                 self.notes.append("collection ended at the time limit ({:.0f} s)".format(limit))
             return self._stop(now)
-        done = self.vehicle.completeness() if self.vehicle.active else \
-            completeness(self.coverage, self.predicted, elapsed)
+        done = self.rules.completeness(self, elapsed)
         self.progress = max(self.progress, int(PROGRESS["collect"] + COLLECT_PROGRESS_SPAN * min(1.0, done)))
         return self._run([Read(CalculatedMagCal)], self._reg47_read, now)
 
@@ -158,7 +153,7 @@ class Collecting:
     def _judge_hopeless(self, now, elapsed):
         """The verdicts (collection.hopeless) on the data so far, and since when they hold (a run that
         became hopeful again starts afresh); the front end is told at once (event "hopeless")."""
-        self.verdicts = hopeless(Collected(self.host, self.host_refusal, self.predicted, elapsed, self.options,
+        self.verdicts = self.rules.hopeless(Collected(self.host, self.host_refusal, self.predicted, elapsed, self.options,
                                            self.vehicle))
         if not self.verdicts:
             self._hopeless_since = None
@@ -167,9 +162,9 @@ class Collecting:
             self._hopeless_since = now
             self.events.append(("collect", "hopeless"))
 
-    def _reg47_read(self, now, replies):
-        self.reg47_history.append((now, replies[0].flat()))
-        return self._wait(Listen(1.0), self._collected)
+    def _reg47_read(self, now, got):
+        self.reg47_history.append((now, got.replies[0].flat()))
+        return self._run([Listen(1.0)], self._collected, now)
 
     def _take(self, messages):
         for m in messages or []:
@@ -233,16 +228,15 @@ class Collecting:
         reg23 = self.saved.get(MagCompensation)
         prior = (np.array(reg23.C), np.array(reg23.B)) if self.options.dry_run and reg23 else (np.eye(3), np.zeros(3))
         self.vehicle.observe(data, prior, fit=not final)   # the final fit is the solve's, on every sample
-        if self.vehicle.active:
-            self.predicted = self.vehicle.predicted
-        if self.vehicle.active or self.vehicle.unreferenced:
-            self.coverage["suggestion"] = self.vehicle.advice()
+        self.rules.observed(self)
 
     def _stop(self, now):
-        if not self.vehicle.active:   # a vehicle's solve fits its envelope on every sample; a sphere's fit is refused
-            self._quick_fit(final=True)
+        self.rules.final_fit(self)
         if self.options.dry_run:
             return self._solve(now, None)
         self._enter("stop", now)
-        return self._run([Write(self._control(HsiMode.OFF), True), Read(CalculatedMagCal)],
-                         lambda now, r: self._solve(now, r[1]), now)
+        return self._run([Write(self._control(HsiMode.OFF), True), Read(CalculatedMagCal)], self._stopped, now)
+
+    def _stopped(self, now, got):
+        """The estimator stopped: its solution (register 47) is solved with the host's."""
+        return self._solve(now, got.replies[1])

@@ -26,13 +26,13 @@ from .writeback import restore_backup  # noqa: F401 (vnhost restore's, importabl
 
 log = logging.getLogger(__name__)
 
-#: Seconds (of the device's clock) a device that fell silent has to answer again: a reset takes 1.25-2.5 s.
+#: Seconds (of the device's clock) a device that fell silent has to answer again: a reboot takes 1.25-2.5 s.
 REBOOT_GRACE = 6.0
 #: Default seconds to keep trying to reopen a port that vanished (a re-plugged USB adapter).
 REPLUG_GRACE = 30.0
-#: Attempts at one operation across resets and re-plugs before its error is the machine's to judge.
+#: Attempts at one operation across reboots and re-plugs before its error is the machine's to judge.
 ATTEMPTS = 3
-_RESET = object()   # _do's answer when the device reset itself: the machine re-plans
+_REBOOTED = object()   # _do's answer when the device rebooted on its own: the machine re-plans
 
 
 class Quiet:
@@ -125,13 +125,13 @@ class Runner:
             kwargs = self._do(action)
             if self.signal is not None and not aborted:
                 continue  # cut short (a listen's partial data, a prompt's answer): roll back instead
-            if kwargs is _RESET:
-                replacement = m.device_reset(self._now())
+            if kwargs is _REBOOTED:
+                replacement = m.device_rebooted(self._now())
                 if replacement is not None:
                     self._written = {}
                     action = replacement
                     continue
-                kwargs = {"reply": NoResponseError("the device reset itself")}
+                kwargs = {"reply": NoResponseError("the device rebooted on its own")}
             action = m.step(self._now(), **kwargs)
         self._events()
         self._journal_done(action.report)
@@ -250,8 +250,8 @@ class Runner:
         except (NoResponseError, PortError) as exc:
             rides_out = self.machine.rides_out and not isinstance(action, (SaveBackup, Prompt))
             seen = self._ride_out(exc) if attempt < ATTEMPTS and rides_out else None
-            if seen == "reset":
-                return _RESET
+            if seen == "rebooted":
+                return _REBOOTED
             if seen == "back":
                 return self._do(action, attempt + 1)
             return {"reply": exc}
@@ -259,11 +259,11 @@ class Runner:
             return {"reply": exc}
         raise TypeError("unknown action {!r}".format(action))
 
-    # ---- resets and re-plugs ------------------------------------------------------------------
+    # ---- reboots and re-plugs -----------------------------------------------------------------
 
     def _ride_out(self, exc):
-        """After a silence or a vanished port: "reset" when the device is back with its registers
-        reverted (a reset, or a re-plug that cut its power), "back" when it is back as it was, None
+        """After a silence or a vanished port: "rebooted" when the device is back with its registers
+        reverted (a reboot, or a re-plug that cut its power), "back" when it is back as it was, None
         when it did not come back (or another device did)."""
         try:
             if isinstance(exc, PortError):
@@ -271,7 +271,7 @@ class Runner:
                     return None
             elif not self._answers_again():
                 return None
-            return "reset" if self._reverted() else "back"
+            return "rebooted" if self._reverted() else "back"
         except VnhostError as again:
             log.debug("the device did not come back: %s", again)
             return None
@@ -320,7 +320,7 @@ class Runner:
             if cls is MagCalControl and value.hsi_mode == 2:
                 continue
             if not same(self.device.read_register(cls), value):
-                log.warning("register %d no longer holds what was written: the device reset", cls.id)
+                log.warning("register %d no longer holds what was written: the device rebooted", cls.id)
                 return True
         return False
 
@@ -339,10 +339,10 @@ class Runner:
                     messages.append(message)
                 last = clock.now()
             elif clock.now() - last > gap and self.machine.phase != "rollback":
-                # the stream paused: a reset (about 1.5 s of silence, then flash values) or a hiccup
+                # the stream paused: a reboot (about 1.5 s of silence, then flash values) or a hiccup
                 seen = self._ride_out(NoResponseError("the stream stopped"))
-                if seen == "reset":
-                    return _RESET
+                if seen == "rebooted":
+                    return _REBOOTED
                 if seen is None:
                     break
                 last = clock.now()

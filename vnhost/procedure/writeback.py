@@ -14,7 +14,8 @@ command, which leaves the device as found (or the journal to the next command).
 from ..registers import CalculatedMagCal
 from .backup import restore_plan, same
 from .contract import Persist, Read, Write
-from .transaction import Transaction
+from .transaction import Got, Transaction
+from .transitions import WRITEBACK
 
 
 class Writeback(Transaction):
@@ -22,6 +23,7 @@ class Writeback(Transaction):
     device ``info`` identifies, ``current`` being the values of ``reads`` (register classes) read
     first; ``flash``: WNV after. ``command`` and ``intent`` are the journal's."""
 
+    TRANSITIONS = WRITEBACK
     PROGRESS = {"backup": 10, "write": 50, "persist": 90}
     rides_out = False
 
@@ -39,22 +41,22 @@ class Writeback(Transaction):
         self._enter("backup", now)
         return self._run([Read(cls) for cls in self.reads], self._read, now)
 
-    def _read(self, now, replies):
-        self.saved = {cls: value for cls, value in zip(self.reads, replies) if value is not None}
+    def _read(self, now, got):
+        self.saved = {cls: value for cls, value in zip(self.reads, got.replies) if value is not None}
         self.reg47_may_move = CalculatedMagCal in self.saved
         planned, self.plan_note = self.plan(self.saved)
         writes = [v for v in planned if type(v) not in self.saved or not same(self.saved[type(v)], v)]
         self._enter("write", now)
         if not writes:
-            return self._written(now, [])
+            return self._written(now, Got([], None, None))
         self.written = True
         self.wrote = [type(v).id for v in writes]
         return self._run([Write(v, self.verify) for v in writes], self._written, now)
 
-    def _written(self, now, replies):
+    def _written(self, now, got):
         self.applied = True
-        self.values = list(replies)
-        self.applied_values = tuple(replies)
+        self.values = list(got.replies)
+        self.applied_values = tuple(got.replies)
         if not self.flash:
             return self._done(now)
         self._enter("persist", now)
