@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from ..errors import ConfigError, RejectedError
 from .limits import (DEFAULT_MAX_DIP_SPREAD_DEG, DEFAULT_MAX_NORM_VARIATION_PCT, DEFAULT_TIMEOUT_S,
                      MAX_PREDICTED_DEG)
+from .transitions import CALIBRATE
 
 Read = namedtuple("Read", "cls")
 Write = namedtuple("Write", "value verify")
@@ -30,9 +31,9 @@ Prompt = namedtuple("Prompt", "key text")
 SaveBackup = namedtuple("SaveBackup", "data")
 Done = namedtuple("Done", "report")
 
-#: The phases, in order (rollback only after a failure), and the progress (percent) each starts at.
-PHASES = ("identify", "backup", "stream", "prepare", "reset", "collect", "stop", "solve", "apply",
-          "verify", "persist", "rollback", "done")
+#: The phases, in order (rollback only after a failure; which may follow which: ``transitions.CALIBRATE``),
+#: and the progress (percent) each starts at.
+PHASES = tuple(phase for phase in CALIBRATE if phase is not None)
 PROGRESS = {"identify": 1, "backup": 3, "stream": 5, "prepare": 7, "reset": 9, "collect": 10, "stop": 60,
             "solve": 62, "apply": 70, "verify": 75, "persist": 95, "rollback": 0, "done": 100}
 
@@ -74,7 +75,7 @@ class Options:
 
 class Failure(Exception):
     """A failure with a stable reason code, an exit-code class and a sentence. ``port_closed``: the
-    port failed, so nothing can be written back (the rollback is left to ``vnhost restore``);
+    port failed, so nothing can be written back (restoring is left to ``vnhost restore``);
     ``cause``: the device's error it stands for, if any (what ``vnhost apply`` raises again)."""
 
     def __init__(self, reason, message, kind=RejectedError, port_closed=False, cause=None):

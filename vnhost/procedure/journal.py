@@ -12,7 +12,7 @@ the phase ``persist`` and the values applied: a run killed after WNV, or between
 WNV, finds its registers holding them and is recognised as finished (and its WNV completed); a run
 killed in its rollback (``rollback``) after WNV has its old values written to flash again.
 
-``recover(device, state_dir)`` completes the unfinished entries of ended runs for the device's
+``recover(device, state_dir)`` recovers the device from the unfinished entries of ended runs for the device's
 serial number, newest first (each undoes what its run began): the registers written back with the
 backup's own rules (``writeback.restoring``, register 47 folded into 23 where it cannot be
 written back), and flash with them (WNV) where the run had sent WNV. Entries written on another
@@ -117,7 +117,7 @@ class Entry:
 
     def release(self):
         """The run that wrote this entry has ended without clearing it (the device could not be put
-        back): from now on it is an unfinished entry for the next command to complete."""
+        back): from now on it is an unfinished entry for the next command to recover from."""
         with _ACTIVE_LOCK:
             _ACTIVE.discard(self.path)
 
@@ -221,8 +221,8 @@ def describe(entry):
         d.get("command"), d.get("pid"), d.get("time"), ended)
 
 
-def finish(device, entry, state=None):
-    """Complete one ended run's entry on ``device``: returns the sentences that say what was done.
+def recover_entry(device, entry, state=None):
+    """Recover the device from one ended run's entry: returns the sentences that say what was done.
 
     Flash is put back too where the run had sent WNV (or was about to): the old values written
     back, then WNV; a run killed once verified, between WNV asked for and its end, has its WNV
@@ -299,7 +299,7 @@ def in_process(port):
 
 
 def recover(device, state=None, port=None):
-    """Complete the unfinished entries of ended runs for this device's serial number.
+    """Recover the device from the unfinished entries of ended runs for its serial number.
 
     ``port`` is what the device was opened as: a new in-process simulator holds nothing an earlier
     process left, and an entry written for one is dropped, since its device ended with it."""
@@ -311,5 +311,5 @@ def recover(device, state=None, port=None):
         if port is not None and in_process(entry.data.get("port")):
             entry.clear()
             continue
-        lines += finish(device, entry, state)
+        lines += recover_entry(device, entry, state)
     return lines

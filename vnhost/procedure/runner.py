@@ -95,7 +95,7 @@ class Runner:
             raise self._put_back_after(exc) from exc
         finally:
             if self.entry is not None:
-                self.entry.release()   # not cleared: the next command completes it
+                self.entry.release()   # not cleared: the next command recovers from it
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
             if self._wake is not None:
@@ -354,7 +354,7 @@ class Runner:
 
 def calibrate(device, options=None, backup_dir=None, ui=None, port=None, journal=None):
     """Run the whole procedure on an open ``Device`` and return the report (a dict). With ``journal``
-    (``journal.Journal(state_dir)``) a later process can complete the rollback if this one dies."""
+    (``journal.Journal(state_dir)``) a later process recovers the device if this one dies."""
     return Runner(device, options, backup_dir, ui, port, journal=journal).run()
 
 
