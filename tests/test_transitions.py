@@ -214,3 +214,40 @@ def test_the_readme_shows_the_calibrations_table_as_the_code_has_it():
         text = f.read()
     assert transitions.markdown(CALIBRATE) in text, "the README's table of transitions differs from the code's:\n" + \
         transitions.markdown(CALIBRATE)
+
+
+def _every_action(machine, device):
+    """Step ``machine`` on ``device`` to its end, with a copy of it as it asked for each action."""
+    action, copies = machine.start(device.clock.now()), []
+    while not isinstance(action, Done):
+        copies.append(copy.deepcopy((machine, action)))
+        action = machine.step(device.clock.now(), **_answer(device, action))
+    return copies
+
+
+@pytest.mark.parametrize("table", ["APPLY", "WRITEBACK", "RECORD"])
+def test_the_other_transactions_take_every_edge_of_their_tables(table):
+    """vnhost apply, register write / restore / recovery, and record: each run struck at every action."""
+    import numpy as np
+    from vnhost.procedure.apply import Apply
+    from vnhost.procedure.writeback import Writeback
+    from vnhost.record import Recording
+    from vnhost.registers import MagCompensation
+    device = _sim("seed=5")
+    info = device.identify()
+    value = MagCompensation(C=((1.02, 0.0, 0.0), (0.0, 0.98, 0.0), (0.0, 0.0, 1.0)), B=(0.05, -0.03, 0.02))
+    make = {"APPLY": lambda flash: Apply(np.array(value.C), np.array(value.B), info, persist=flash),
+            "WRITEBACK": lambda flash: Writeback(info, [MagCompensation], lambda current: ([value], None),
+                                                 "register write", flash=flash),
+            "RECORD": lambda flash: Recording(info, 1.0)}[table]
+    taken = set()
+    for flash in (True, False):
+        machine = make(flash)
+        copies = _every_action(machine, device)
+        assert machine.report()["status"] == "passed", machine.report()
+        taken |= _taken(machine)
+        for snapshot in copies:
+            for how in ("error", "lost", "abort"):
+                taken |= _strike(snapshot, how, device.clock.now())
+    edges = transitions.edges(getattr(transitions, table))
+    assert taken - edges == set() and edges - taken == set()
