@@ -128,7 +128,8 @@ def _strike(snapshot, how, now):
 def full_run():
     """A calibration stepped by hand, and a copy of the machine as each phase asked for its first action."""
     device = _sim()
-    machine = Calibration(Options(), port="vnsim")
+    # 20 s of collection and a loose --max-predicted: every phase in 3 s (the defaults collect 104 s here)
+    machine = Calibration(Options(timeout=20, max_predicted=5.0), port="vnsim")
     snapshots = {}
 
     def keep(m, action):
