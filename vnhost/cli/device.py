@@ -7,13 +7,13 @@ register write is the same journaled transaction as every state-changing command
 
 import click
 
-from ..errors import NoResponseError, NotEnoughDataError, ParseError
+from ..errors import ConfigError, NoResponseError, NotEnoughDataError, ParseError
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagCalControl,
                          MagCompensation, SerialBaudRate, register_class)
 from ..procedure.journal import Journal
 from .common import log, open_device, to_json
 from .options import Number, PORT_CODES, exits, json_option, number_option, port_options, state_dir_option
-from .text import describe_async, describe_device, describe_register
+from .text import describe_async, describe_device, describe_register, value_count_text
 
 
 def _solution(value):
@@ -73,7 +73,7 @@ def register():
 @state_dir_option
 def register_read(port, baud, reg, as_json, state_dir):
     """Read register ID (a number such as 23, or a name such as MagCompensation)."""
-    cls = register_class(reg)
+    cls = _register_class(reg)
     with open_device(port, baud, state_dir) as device:
         value = device.read_register(cls)
     _print_register(value, as_json)
@@ -92,10 +92,13 @@ def register_write(port, baud, no_verify, as_json, state_dir, reg, values):
 
     Negative numbers are values, not options: register write 23 1 0 0 0 1 0 0 0 1 -0.01 0 0
     """
-    cls = register_class(reg)
+    cls = _register_class(reg)
     if not cls.writable:
         raise click.BadParameter("register {} ({}) is read-only".format(cls.id, cls.title),
                                  param_hint="ID")
+    least, most = cls.field_count()
+    if not least <= len(values) <= most:
+        raise click.BadParameter(value_count_text(cls, len(values)), param_hint="VALUES")
     try:
         value = cls.decode(list(values))
     except ParseError as exc:
@@ -107,6 +110,14 @@ def register_write(port, baud, no_verify, as_json, state_dir, reg, values):
             intent=["register {}".format(cls.id)], port=port), Journal(state_dir), port)
         result = machine.values[0] if machine.values else machine.saved[cls]
     _print_register(result, as_json)
+
+
+def _register_class(reg):
+    """The register ID names: an unknown one is a usage error (2), as any bad argument is."""
+    try:
+        return register_class(reg)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc), param_hint="ID") from None
 
 
 def _print_register(value, as_json):

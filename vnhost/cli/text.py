@@ -204,6 +204,17 @@ def describe_register(cls, values):
                      + ["  {}: {}".format(key, item) for key, item in values.items()])
 
 
+def value_count_text(cls, given):
+    """What ``register write`` needs when it was given the wrong number of values: the register's
+    fields, each with how many values it takes, in the manual's order."""
+    least, most = cls.field_count()
+    width = {"m": 9, "v": 3, "q": 4, "i8": 8}
+    parts = ["{} ({})".format(name, width.get(kind, 1)) if width.get(kind, 1) > 1 else name
+             for name, kind, _ in cls.layout]
+    return "register {} ({}) takes {} values, in the manual's order: {}; {} given".format(
+        cls.id, cls.title, least if least == most else "{} to {}".format(least, most), ", ".join(parts), given)
+
+
 def describe_async(message, t):
     """One asynchronous message on one line, ``t`` seconds from the start."""
     parts = []
