@@ -217,3 +217,42 @@ def test_the_plot_of_a_failed_report_marks_what_it_rejected_and_gives_the_report
     assert "coverage of these 600 samples" in words
     passed = _figure_words(kept["passed"])
     assert "the solution this calibration wrote (host)" in passed and "REJECTED" not in passed
+
+
+# ---- apply and restore: a file of the wrong kind is 65, saying what it is and what takes it -------
+
+def test_a_file_of_the_wrong_kind_is_65_for_apply_restore_and_verify_solution(capsys, kept, tmp_path):
+    state = str(tmp_path / "s")
+    port = "vnsim://?speed=max"
+    backup = tmp_path / "backup.json"
+    backup.write_text(json.dumps({"registers": {}, "serial_number": "5"}))
+    solution = tmp_path / "solution.json"
+    solution.write_text(json.dumps({"C": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "B": [0, 0, 0], "units": "G"}))
+    cases = [
+        (["apply", str(backup)], "is a register backup, not a solution: vnhost restore takes it"),
+        (["apply", kept["failed"]], "wrote no solution (status failed, reason verification_failed)"),
+        (["restore", str(solution)], "is a solution (C and B, as vnhost fit -o writes it), not a register "
+                                     "backup: vnhost apply and verify --solution take it"),
+        (["restore", kept["passed"]], "is a calibrate report, not a register backup"),
+        (["verify", kept["passed"], "--solution", str(backup)], "is a register backup, not a solution"),
+    ]
+    for args, words in cases:
+        code, _, err = run(capsys, *args, *(["--port", port, "--state-dir", state] if args[0] != "verify" else []))
+        assert code == 65 and words in " ".join(err.split()), (args, code, err)
+        assert "'registers'" not in err and "Traceback" not in err
+
+
+# ---- register: a wrong count says what the register takes; an unknown register is a usage error --
+
+def test_register_write_says_what_the_register_takes_and_an_unknown_register_is_a_usage_error(capsys, tmp_path):
+    state = str(tmp_path / "s")
+    code, _, err = run(capsys, "register", "write", "--port", "vnsim://?speed=max", "--state-dir", state,
+                       "23", "1", "0", "0")
+    words = " ".join(err.split())
+    assert code == 2 and "register 23 (Magnetometer Compensation) takes 12 values" in words
+    assert "C (9), B (3); 3 given" in words and "has 3 fields" not in words
+    for reg in ("999", "NoSuchRegister"):
+        for command in (["read"], ["write"]):
+            code, _, err = run(capsys, "register", *command, "--port", "vnsim://?speed=max", "--state-dir", state,
+                               reg, *(["1"] if command == ["write"] else []))
+            assert code == 2 and "Invalid value for ID" in err, (reg, command, err)

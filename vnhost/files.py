@@ -5,7 +5,9 @@ folder), so that after a crash or a power cut the file is the old one or the new
 or half of either: reports, fits, recordings, the history, backups, the journal, plots.
 ``output_problem`` says what is wrong with a path before any work starts (a folder that does not
 exist, a folder given for a file, no permission), so that a command refuses at once (a usage
-error) instead of failing after the device was changed or a recording made. No numpy, no click.
+error) instead of failing after the device was changed or a recording made. ``misfiled`` says, for
+a file given to the wrong command, what it is and which command takes it: one wording and one exit
+code (65, the caller's ``RejectedError``) whichever command was given it. No numpy, no click.
 """
 
 import json
@@ -98,3 +100,43 @@ def folder_problem(path):
         return "{} cannot be made: {}".format(path, exc.strerror or exc)
     why = _probe(path)
     return "cannot write in {}: {}".format(path, why) if why else None
+
+
+def file_type(data):
+    """What a JSON document vnhost wrote is: ``backup``, ``solution``, ``report`` or None."""
+    if not isinstance(data, dict):
+        return None
+    if "registers" in data:
+        return "backup"
+    if "status" in data:
+        return "report"
+    if "C" in data and "B" in data:
+        return "solution"
+    return None
+
+
+def report_kind(report):
+    """``calibrate`` or ``check``: what a report is (a report printed by ``--json`` has no ``kind``)."""
+    return report.get("kind") or ("check" if "residual_hard_iron" in report else "calibrate")
+
+
+def misfiled(path, data, wanted):
+    """Why the JSON ``data`` in ``path`` is not ``wanted`` (``recording``, ``solution`` or ``backup``):
+    what it is, and which command takes it."""
+    what = file_type(data)
+    article = {"recording": "samples", "solution": "a solution", "backup": "a register backup"}[wanted]
+    if what == "backup":
+        return "{} is a register backup, not {}: vnhost restore takes it".format(path, article)
+    if what == "solution":
+        return ("{} is a solution (C and B, as vnhost fit -o writes it), not {}: vnhost apply and "
+                "verify --solution take it".format(path, article))
+    if what == "report" and wanted == "recording":
+        return ("{} is a {} report that keeps no samples: only the reports kept under the state directory "
+                "(vnhost history lists them) have theirs beside them".format(path, report_kind(data)))
+    if what == "report" and wanted == "solution":
+        return ("{} is a {} report that wrote no solution (status {}, reason {}): there is nothing in it to "
+                "apply".format(path, report_kind(data), data.get("status"), data.get("reason")))
+    if what == "report":
+        return ("{} is a {} report, not {}: vnhost apply takes a calibration report's solution; the backup "
+                "it made is {}".format(path, report_kind(data), article, data.get("backup") or "named in it"))
+    return "{} is JSON but not a file vnhost writes ({} expected)".format(path, article)

@@ -88,7 +88,8 @@ def _host_fit(path, samples):
 
 def load(path):
     """The Drawing for a sample file (fitted here, if it can be) or a kept report."""
-    from .solver.data import read_recording, report_kind
+    from .files import report_kind
+    from .solver.data import read_recording
     samples, report = read_recording(path)
     if report is None:
         return _host_fit(path, samples)

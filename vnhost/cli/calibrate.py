@@ -96,7 +96,8 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
         raise failure.kind(failure.message)
 
 
-@exits(65, *PORT_CODES, e65="the solution is not in Gauss or not a plausible hard/soft iron")
+@exits(65, *PORT_CODES, e65="not a solution (it says what the file is), not in Gauss, or not a plausible "
+                             "hard/soft iron")
 @click.command()
 @port_options
 @click.argument("path", metavar="SOLUTION", type=click.Path(exists=True, dir_okay=False))
@@ -124,7 +125,8 @@ def apply(port, baud, path, persist, backup_dir, state_dir):
         click.echo("note: " + note)
 
 
-@exits(*PORT_CODES, e78="not a vnhost backup, or a backup of another serial number")
+@exits(65, *PORT_CODES, e65="not a vnhost backup (it says what the file is)",
+       e78="a backup of another serial number (--force restores it anyway)")
 @click.command()
 @port_options
 @click.argument("path", metavar="BACKUP", type=click.Path(exists=True, dir_okay=False))

@@ -10,6 +10,7 @@ plot) are imported when the command runs, first thing in its body, so that ``--h
 import click
 
 from ..errors import ConfigError, FileWriteError, RejectedError
+from ..files import report_kind
 from ..procedure.journal import Journal
 from .common import log, open_device, to_json, write_file
 from .options import (MAX_SECONDS, PORT_CODES, Number, OutputFile, exits, json_option, number_option, port_options,
@@ -65,7 +66,7 @@ def fit(path, model, dip, fmt, as_json, output):
     FILE_OR_REPORT is a sample file or a report kept by vnhost calibrate (its samples).
     """
     from ..procedure.validation import verdict
-    from ..solver.data import read_recording, report_kind
+    from ..solver.data import read_recording
     from ..solver.fit import fit as solve
     from ..solver.formats import render
     from ..solver.metrics import verify
@@ -119,7 +120,7 @@ def verify(path, solution, max_norm_variation, max_dip_spread, as_json):
     accelerometer columns, the dip's spread net of noise under --max-dip-spread. Exit 65 when not.
     """
     from ..procedure.validation import verdict
-    from ..solver.data import read_recording, report_kind
+    from ..solver.data import read_recording
     from ..solver.formats import load_solution
     from ..solver.metrics import verify as measure
     samples, report = read_recording(path)
@@ -144,7 +145,6 @@ def _report_solution(path, report):
     """(C, B, None) to verify a report's samples with: the solution a calibration wrote, or nothing
     (a sample file; a check's samples, compensated already; a calibration that wrote none)."""
     import numpy as np
-    from ..solver.data import report_kind
     if report is None or report_kind(report) == "check":
         return None, None, None
     written = report.get("solution")

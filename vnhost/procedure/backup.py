@@ -14,8 +14,8 @@ import json
 import os
 import time
 
-from ..errors import ConfigError
-from ..files import atomic_json, fsync_dir  # noqa: F401 (fsync_dir: the journal's, from here as before)
+from ..errors import ConfigError, RejectedError, VnhostError
+from ..files import atomic_json, file_type, fsync_dir, misfiled  # noqa: F401 (fsync_dir: the journal's, from here as before)
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, BinaryOutput1, BinaryOutput2,
                          BinaryOutput3, CalculatedMagCal,
                          CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation, SerialNumber,
@@ -120,9 +120,17 @@ def read_backup(path):
     try:
         with open(path) as f:
             data = json.load(f)
+    except OSError as exc:
+        raise RejectedError("cannot read backup {}: {}".format(path, exc.strerror or exc)) from None
+    except ValueError as exc:
+        raise RejectedError("{} is not a vnhost backup: it is not JSON ({})".format(path, exc)) from None
+    if file_type(data) != "backup":
+        raise RejectedError(misfiled(path, data, "backup"))
+    try:
         registers = decode_registers(data["registers"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ConfigError("{} is not a vnhost backup: {}".format(path, exc)) from None
+    except (VnhostError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise RejectedError("{} is a damaged vnhost backup: its registers do not read ({})".format(
+            path, exc)) from None
     return registers, data
 
 

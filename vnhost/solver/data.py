@@ -21,6 +21,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import RejectedError
+from ..files import misfiled
 
 _SPLIT = re.compile(r"[,;\s]+")
 _NAMES = {"t": "t", "time": "t", "mx": "mx", "my": "my", "mz": "mz", "x": "mx", "y": "my", "z": "mz",
@@ -64,11 +65,6 @@ def read_samples(path):
     return parse_samples(lines, source=path)
 
 
-def report_kind(report):
-    """``calibrate`` or ``check``: what a report is (a report printed by ``--json`` has no ``kind``)."""
-    return report.get("kind") or ("check" if "residual_hard_iron" in report else "calibrate")
-
-
 def _json(path):
     """The JSON a file holds, or None when it does not start like JSON (a sample file)."""
     try:
@@ -84,29 +80,16 @@ def _json(path):
         raise RejectedError("{} is not JSON ({}), nor a sample file".format(path, exc)) from None
 
 
-def _not_a_recording(path, data):
-    """Why a JSON file is not a recording: what it is, and what to do with it."""
-    if isinstance(data, dict) and "registers" in data:
-        return "{} is a register backup, not samples (vnhost restore takes it)".format(path)
-    if isinstance(data, dict) and "C" in data and "B" in data and "status" not in data:
-        return ("{} is a solution (C and B, as vnhost fit -o writes it), not samples: give it to verify "
-                "--solution or to vnhost apply".format(path))
-    if isinstance(data, dict) and "status" in data:
-        return ("{} is a {} report that keeps no samples: only the reports kept under the state directory "
-                "(vnhost history lists them) have theirs beside them".format(path, report_kind(data)))
-    return "{} is JSON but not a report vnhost keeps, nor a sample file".format(path)
-
-
 def read_recording(path):
     """(samples, report): a sample file's (report None), or a kept report's samples and the report.
 
     RejectedError (65) for any other file, saying what it is; a report's samples are raw for a
-    calibration and the device's compensated output for a check (``report_kind``)."""
+    calibration and the device's compensated output for a check (``files.report_kind``)."""
     data = _json(path)
     if data is None:
         return read_samples(path), None
     if not (isinstance(data, dict) and "status" in data and data.get("samples_file")):
-        raise RejectedError(_not_a_recording(path, data))
+        raise RejectedError(misfiled(path, data, "recording"))
     samples_path = os.path.join(os.path.dirname(os.path.abspath(path)), os.path.basename(data["samples_file"]))
     if not os.path.exists(samples_path):
         raise RejectedError("{}: its samples, {}, are not beside it (a report's samples are kept in its "

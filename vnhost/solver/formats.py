@@ -23,7 +23,8 @@ import json
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import RejectedError
+from ..files import file_type, misfiled
 from ..protocol import format_float, frame
 
 FORMATS = ("json", "vn100", "magneto", "px4", "ardupilot", "matlab")
@@ -83,24 +84,27 @@ def render(C, B, units, fmt):
 
 
 def load_solution(path):
-    """C, B and units from a ``fit -o`` file (or a calibration report's ``solution``)."""
+    """C, B and units from a ``fit -o`` file (or a calibration report's ``solution``). Any other file
+    is RejectedError (65), saying what it is and which command takes it (``files.misfiled``)."""
     try:
         with open(path) as f:
             data = json.load(f)
     except OSError as exc:
-        raise ConfigError("cannot read solution {}: {}".format(path, exc.strerror or exc)) from None
+        raise RejectedError("cannot read solution {}: {}".format(path, exc.strerror or exc)) from None
     except ValueError as exc:  # json.JSONDecodeError, or not text
         where = " at line {} column {}".format(exc.lineno, exc.colno) if hasattr(exc, "lineno") else ""
-        raise ConfigError("{} is not a solution file: it is not JSON{} (give a file written by vnhost fit -o, "
-                          "or a calibration report)".format(path, where)) from None
-    if isinstance(data, dict) and isinstance(data.get("solution"), dict):
+        raise RejectedError("{} is not a solution file: it is not JSON{} (give a file written by vnhost fit -o, "
+                            "or a calibration report)".format(path, where)) from None
+    if file_type(data) == "report" and isinstance(data.get("solution"), dict):
         data = dict(data["solution"], units=data.get("units", "G"))
+    elif file_type(data) != "solution":
+        raise RejectedError(misfiled(path, data, "solution"))
     try:
         C = np.array(data["C"], float).reshape(3, 3)
         B = np.array(data["B"], float).reshape(3)
     except (KeyError, TypeError, ValueError):
-        raise ConfigError("{} holds no solution: it needs C (3x3) and B (3 numbers), as vnhost fit -o "
-                          "writes them".format(path)) from None
+        raise RejectedError("{} holds no solution: it needs C (3x3) and B (3 numbers), as vnhost fit -o "
+                            "writes them".format(path)) from None
     if not (np.all(np.isfinite(C)) and np.all(np.isfinite(B))):
-        raise ConfigError("{}: the solution is not finite".format(path))
+        raise RejectedError("{}: the solution is not finite".format(path))
     return C, B, data.get("units", "unknown")
