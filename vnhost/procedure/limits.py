@@ -9,7 +9,7 @@ from ..solver.metrics import MAX_NORM_VARIATION_PCT
 # ---- plausibility of the field and of a solution ------------------------------------------------
 MIN_FIELD_G = 0.05            # raw field below this: not a magnetometer in Earth's field
 MAX_FIELD_G = 3.0             # raw field above this: a magnet next to it, or saturation
-MIN_RADIUS_G = 0.1            # compensated field radius: Earth's is 0.22-0.67 G, less inside a vehicle
+MIN_RADIUS_G = 0.1            # compensated field radius: Earth's is reference.STRENGTH_RANGE, less inside a vehicle
 MAX_RADIUS_G = 1.0
 MAX_CONDITION = 4.0           # soft iron stretching one axis 4x more than another is not soft iron
 MAX_HARD_IRON_G = 3.0

@@ -10,6 +10,7 @@ and the coverage in ``collection`` (a vehicle's in ``vehicle``), the limits in `
 import numpy as np
 
 from ..errors import NoDeviceError, ProtocolError
+from ..reference import STRENGTH_RANGE
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, firmware_generation)
 from .choice import alignment_report
@@ -67,8 +68,9 @@ class Collecting:
         norms = np.linalg.norm(np.array(mags), axis=1)
         field = float(np.median(norms))  # as output: any compensation keeps it near Earth's
         if not MIN_FIELD_G <= field <= MAX_FIELD_G:
-            raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is 0.22-0.67 G (is the sensor "
-                                               "next to a magnet or steel, or not a magnetometer in Gauss?)".format(field))
+            raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is {} (is the sensor "
+                                               "next to a magnet or steel, or not a magnetometer in Gauss?)".format(
+                                                   field, STRENGTH_RANGE))
         if self.options.dry_run:
             return self._start_collect(now)
         if self.options.interactive:
