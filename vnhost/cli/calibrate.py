@@ -145,10 +145,12 @@ def restore(port, baud, path, force, flash, state_dir):
             click.echo(line)
 
 
+@exits(*PORT_CODES, e0="the device is as it was (or there was nothing to recover)",
+       e78="bad configuration (an unknown URL option, a journal that cannot be written)")
 @click.command()
 @click.option("--port", "-p", envvar="VNHOST_PORT", metavar="PORT", default=None,
               help="Only this device (env VNHOST_PORT); default: the port each unfinished journal names.")
-@click.option("--baud", type=int, envvar="VNHOST_BAUD", callback=check_baud, help=BAUD_HELP)
+@click.option("--baud", type=Number(integer=True), envvar="VNHOST_BAUD", callback=check_baud, help=BAUD_HELP)
 @state_dir_option
 def recover(port, baud, state_dir):
     """Complete what a killed vnhost left unfinished (its journal): put the device back as it was.
