@@ -256,3 +256,52 @@ def test_register_write_says_what_the_register_takes_and_an_unknown_register_is_
             code, _, err = run(capsys, "register", *command, "--port", "vnsim://?speed=max", "--state-dir", state,
                                reg, *(["1"] if command == ["write"] else []))
             assert code == 2 and "Invalid value for ID" in err, (reg, command, err)
+
+
+# ---- help and the shell: exit codes everywhere, one word for --baud, -q after the command, a pipe --
+
+def test_every_command_lists_its_exit_codes_and_calls_baud_a_number(capsys):
+    for command in (["info"], ["register", "read"], ["register", "write"], ["stream"], ["record"], ["fit"],
+                    ["verify"], ["plot"], ["calibrate"], ["apply"], ["restore"], ["recover"], ["check"],
+                    ["history"], ["sim"]):
+        code, out, _ = run(capsys, *command, "--help")
+        assert code == 0 and "Exit codes:" in out, command
+        assert "INTEGER" not in out, command
+        if "--baud " in out:
+            assert "--baud NUMBER" in out, command
+        assert "-q, --quiet" in out and "-v, --verbose" in out, command
+
+
+def test_quiet_and_verbose_work_after_the_command_as_before_it(capsys, tmp_path):
+    port = "vnsim://?speed=max&calibrated=1"
+    for args in (["-q", "info"], ["info", "-q"], ["register", "read", "-q", "23"]):
+        code, _, err = run(capsys, *args, "--port", port, "--state-dir", str(tmp_path))
+        assert code == 0 and "vnhost:" not in err, (args, err)
+    code, _, err = run(capsys, "info", "-vv", "--port", port, "--state-dir", str(tmp_path))
+    assert code == 0 and "-> $VNRRG" in err
+
+
+def test_stream_into_a_pipe_closed_early_exits_0_quietly(tmp_path):
+    import os
+    import subprocess
+    import sys
+    environment = {k: v for k, v in os.environ.items() if not k.startswith("VNHOST_") or k == "VNHOST_LOCK_DIR"}
+    proc = subprocess.Popen([sys.executable, "-m", "vnhost", "stream", "--port", "vnsim://?speed=max", "--json",
+                             "--state-dir", str(tmp_path)], env=environment, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    first = proc.stdout.readline()
+    proc.stdout.close()                      # what head -1 does
+    try:
+        err = proc.stderr.read().decode()
+        code = proc.wait(timeout=30)
+    finally:
+        proc.kill() if proc.poll() is None else None
+    assert json.loads(first)["type"] == "YMR"
+    assert code == 0 and "Traceback" not in err and "Broken pipe" not in err and "error" not in err, (code, err)
+
+
+def test_an_implausible_field_names_earths_range_from_the_one_constant(capsys, tmp_path):
+    from vnhost.reference import STRENGTH_RANGE
+    code, _, err = run(capsys, "calibrate", "--port", "vnsim://?speed=max&field=5", "--yes", "--state-dir",
+                       str(tmp_path))
+    assert code == 65 and "Earth's is {}".format(STRENGTH_RANGE) in err, err

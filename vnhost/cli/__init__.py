@@ -97,10 +97,64 @@ def exit_code(exc):
     return 1
 
 
-@click.group(cls=LazyGroup, lazy_commands=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]})
+VERBOSE_HELP = "More diagnostics on stderr (repeat for debug)."
+QUIET_HELP = "Fewer diagnostics on stderr."
+
+
+def _more_verbosity(ctx, param, value):
+    """``-v``/``-q`` given after the command: added to the group's, and the logging set up again."""
+    if value:
+        counts = ctx.find_root().params
+        counts[param.name] = counts.get(param.name, 0) + value
+        setup_logging(counts.get("verbose", 0), counts.get("quiet", 0))
+
+
+def verbosity_options(command):
+    """Give ``command`` (and a group's subcommands) the group's ``-v`` and ``-q``, so that
+    ``vnhost check -q`` means what ``vnhost -q check`` does."""
+    for sub in getattr(command, "commands", {}).values():
+        verbosity_options(sub)
+    names = {p.name for p in command.params}
+    for decls, name, text in ((("-v", "--verbose"), "verbose", VERBOSE_HELP), (("-q", "--quiet"), "quiet", QUIET_HELP)):
+        if name not in names:
+            command.params.append(click.Option(decls, count=True, expose_value=False, is_eager=True,
+                                               callback=_more_verbosity, help=text))
+    return command
+
+
+class PipeClosed(Exception):
+    """stdout's reader went away (``vnhost stream --json | head -1``): not an error, as for any Unix tool.
+    Raised past click, which would otherwise exit 1 for it."""
+
+
+class Group(LazyGroup):
+    """The ``vnhost`` group: a broken pipe on stdout ends the command quietly (``main`` returns 0)."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except BrokenPipeError:
+            raise PipeClosed() from None
+
+
+def _pipe_closed():
+    """Point stdout at /dev/null, so that the interpreter's last flush finds no broken pipe either."""
+    import os
+    import sys
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+    return EXIT_OK
+
+
+@click.group(cls=Group, lazy_commands=COMMANDS, on_load=verbosity_options,
+             context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="vnhost")
-@click.option("-v", "--verbose", count=True, help="More diagnostics on stderr (repeat for debug).")
-@click.option("-q", "--quiet", count=True, help="Fewer diagnostics on stderr.")
+@click.option("-v", "--verbose", count=True, help=VERBOSE_HELP)
+@click.option("-q", "--quiet", count=True, help=QUIET_HELP)
 def cli(verbose, quiet):
     """Hard- and soft-iron calibration of a VectorNav VN-100 magnetometer (AN012)."""
     setup_logging(verbose, quiet)
@@ -144,8 +198,8 @@ def _run(argv, outcome):
         return EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code
     except VnhostError as exc:
         return _error(exc, exit_code(exc))
-    except BrokenPipeError:
-        return EXIT_OK
+    except (BrokenPipeError, PipeClosed):
+        return _pipe_closed()
     except Exception as exc:   # a bug: the device was put back where a transaction was under way
         import traceback
         if not log.handlers:

@@ -14,11 +14,13 @@ import click
 
 class LazyGroup(click.Group):
     """``lazy_commands``: command name -> (``"module:attribute"``, the module relative to this package;
-    the command's short help, for the group's help)."""
+    the command's short help, for the group's help); ``on_load``: called with each command once
+    loaded (the group's options that every command also takes, ``-v`` and ``-q``)."""
 
-    def __init__(self, *args, lazy_commands=None, **kwargs):
+    def __init__(self, *args, lazy_commands=None, on_load=None, **kwargs):
         super().__init__(*args, **kwargs)
         self.lazy_commands = dict(lazy_commands or {})
+        self.on_load = on_load
 
     def list_commands(self, ctx):
         return sorted(set(super().list_commands(ctx)) | set(self.lazy_commands))
@@ -27,6 +29,8 @@ class LazyGroup(click.Group):
         if name in self.lazy_commands and name not in self.commands:
             module, attribute = self.lazy_commands[name][0].split(":")
             command = getattr(importlib.import_module("." + module, __package__), attribute)
+            if self.on_load is not None:
+                self.on_load(command)
             self.add_command(command, name)
         return super().get_command(ctx, name)
 
