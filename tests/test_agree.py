@@ -305,3 +305,59 @@ def test_an_implausible_field_names_earths_range_from_the_one_constant(capsys, t
     code, _, err = run(capsys, "calibrate", "--port", "vnsim://?speed=max&field=5", "--yes", "--state-dir",
                        str(tmp_path))
     assert code == 65 and "Earth's is {}".format(STRENGTH_RANGE) in err, err
+
+
+# ---- one coverage: live, in the report, on the plot; live figures that never go back ------------
+
+def _figures(err, pattern):
+    import re
+    return [tuple(float(g) for g in m.groups()) for m in re.finditer(pattern, err)]
+
+
+def test_the_coverage_shown_live_is_the_reports_and_the_plots(capsys, tmp_path):
+    state = str(tmp_path / "state")
+    code, out, err = run(capsys, "calibrate", "--port", "vnsim://?speed=max", "--yes", "--json", "--state-dir", state)
+    assert code == 0, err
+    report = json.loads(out)
+    live = _figures(err, r"bins \[[#.]{8}\] (\d)/8, grid (\d+) %")
+    assert live and live == sorted(live)                       # bins and cells once seen stay seen
+    coverage = report["coverage"]
+    assert live[-1] == (coverage["bins_filled"], round(coverage["grid_filled_pct"]))
+    assert len(coverage["cells_seen"]) == round(coverage["grid_filled_pct"])
+    from vnhost import history, plot       # the plot's map, without drawing it (matplotlib is not needed)
+    drawing = plot.load(history.load(state)[0]["path"])
+    _, seen, title = plot.coverage_map(drawing, drawing.samples.mag)
+    assert "bins {}/8, grid {:.0f} % of 100 equal-area cells (as shown live and in the report)".format(
+        coverage["bins_filled"], coverage["grid_filled_pct"]) in title
+    assert sorted(seen.nonzero()[0]) == coverage["cells_seen"]
+
+
+def test_record_and_check_live_figures_never_go_back(capsys, tmp_path):
+    code, _, err = run(capsys, "record", "--port", "vnsim://?speed=max&motion_start=0", "--seconds", "40", "-o",
+                       str(tmp_path / "r.csv"), "--state-dir", str(tmp_path))
+    seen = _figures(err, r"bins (\d)/8, grid (\d+) %")
+    assert code == 0 and len(seen) >= 4 and seen == sorted(seen), err
+    code, out, err = run(capsys, "check", "--port", "vnsim://?speed=max&calibrated=1", "--seconds", "40", "--json",
+                         "--state-dir", str(tmp_path))
+    turned = [t for (t,) in _figures(err, r"the field turned (\d+) deg")]
+    assert code == 0 and len(turned) >= 4 and turned == sorted(turned), err
+    assert turned[-1] == round(json.loads(out)["sweep_deg"])
+
+
+def test_the_advice_with_every_bin_filled_does_not_say_a_direction_was_never_seen():
+    import numpy as np
+    from vnhost.solver.coverage import coverage, sweep_deg, Sweep
+    rng = np.random.RandomState(3)
+    U = rng.normal(size=(400, 3))
+    U[:, 0] = np.abs(U[:, 0]) * np.sign(U[:, 0]) * 0.3      # thin along X: every bin, some cells empty
+    cov = coverage(U, np.zeros(3))
+    assert cov["bins_filled"] == 8 and cov["grid_filled_pct"] < 100
+    assert "seen least near the sensor's" in cov["suggestion"] and "not been seen" not in cov["suggestion"]
+    # the sweep: exact within a cell, whatever the order and batches the samples come in
+    arc = np.radians(np.linspace(0, 150, 600))
+    X = np.c_[np.cos(arc), np.sin(arc), 0.01 * rng.normal(size=600)]
+    live = Sweep()
+    for start in range(0, 600, 37):
+        live.add(X[start:start + 37])
+    assert live.degrees == pytest.approx(sweep_deg(X)) == pytest.approx(150, abs=2)
+    assert sweep_deg(X[rng.permutation(600)]) == pytest.approx(150, abs=2)

@@ -14,8 +14,10 @@ Every recording is drawn. Where nothing can be fitted (a planar drive, a device 
 a calibration that wrote no solution) the raw rows are drawn all the same and the reason takes the
 place of the compensated panel; it also goes to stderr as a warning. A failed calibration's report
 is drawn with the candidate it rejected (the host fit or register 47, as its ``source`` says),
-marked REJECTED, never as the solution it wrote. The coverage map's title counts the samples drawn,
-and gives the report's own ``grid_filled_pct`` beside it where that counts other samples. That is when a picture helps most:
+marked REJECTED, never as the solution it wrote. A calibration's coverage map is the cells its live
+line counted (the report's ``coverage``: the same bins and grid share, shown live, kept and drawn);
+a recording's, a check's and an older report's count the samples drawn (an older report's own figure
+beside it where it differs). That is when a picture helps most:
 the troubleshooting advice is to record and plot.
 
 Read without explanation: the 3-D panels and the projections share their axis limits and mark the
@@ -253,17 +255,33 @@ def _norm(fig, grid, d, X, Y, radius, when, when_label):
     ax.legend(fontsize=7, loc="upper right")
 
 
-def _coverage(fig, grid, plt, d, Y):
-    from matplotlib.patches import Patch
+def coverage_map(d, Y):
+    """(the directions drawn, the grid's cells seen, the map's title) for the compensated samples ``Y``:
+    a calibration report's cells are those its live line counted, anything else's those of ``Y``."""
     from .solver.coverage import GRID_BANDS, GRID_SECTORS, coverage, directions, grid_cell
-    ax = fig.add_subplot(grid[2, 3:6])
     centre = np.zeros(3) if d.centred else Y.mean(axis=0)
     U = directions(Y, centre)
-    counts = np.bincount(grid_cell(U), minlength=GRID_BANDS * GRID_SECTORS).reshape(GRID_BANDS, GRID_SECTORS)
-    ax.imshow(counts > 0, origin="lower", extent=(-180, 180, -1, 1), aspect="auto", cmap="Greens", vmin=0, vmax=1.5)
+    given = d.report_coverage or {}
+    if given.get("cells_seen") is not None:
+        seen = np.zeros(GRID_BANDS * GRID_SECTORS, bool)
+        seen[[c for c in given["cells_seen"] if 0 <= c < len(seen)]] = True
+        return U, seen, ("coverage seen while collecting: bins {}/8, grid {:.0f} % of 100 equal-area cells (as "
+                         "shown live and in the report)".format(given.get("bins_filled", "?"),
+                                                               given.get("grid_filled_pct", 0.0)))
+    seen = np.bincount(grid_cell(U), minlength=GRID_BANDS * GRID_SECTORS) > 0
+    return U, seen, coverage_title(coverage(Y, centre), len(Y), d)
+
+
+def _coverage(fig, grid, plt, d, Y):
+    from matplotlib.patches import Patch
+    from .solver.coverage import GRID_BANDS, GRID_SECTORS
+    ax = fig.add_subplot(grid[2, 3:6])
+    U, seen, title = coverage_map(d, Y)
+    ax.imshow(seen.reshape(GRID_BANDS, GRID_SECTORS), origin="lower", extent=(-180, 180, -1, 1), aspect="auto",
+              cmap="Greens", vmin=0, vmax=1.5)
     S = _every(U)
     ax.scatter(np.degrees(np.arctan2(S[:, 1], S[:, 0])), S[:, 2], s=1, color="k")
-    ax.set_title(coverage_title(coverage(Y, centre), len(Y), d), fontsize=9)
+    ax.set_title(title, fontsize=9)
     ax.set_xlabel("azimuth of the field in the device frame (deg)")
     ax.set_ylabel("z component of its direction")
     cmap = plt.get_cmap("Greens")
@@ -275,7 +293,8 @@ def _coverage(fig, grid, plt, d, Y):
 
 
 def coverage_title(cov, n, d):
-    """The coverage map's title: these samples' bins and grid, and the report's where it differs."""
+    """The coverage map's title: these samples' bins and grid, and the report's where it differs (a
+    report from before reports kept the cells their live line counted)."""
     title = "coverage of these {} samples{}: bins {}/8, grid {:.0f} % of 100 equal-area cells".format(
         n, "" if d.centred else " about their mean", cov["bins_filled"], cov["grid_filled_pct"])
     given = d.report_coverage

@@ -16,8 +16,7 @@ import numpy as np
 from .cli.text import describe_hopeless
 from .procedure.limits import TARGET_PREDICTED_DEG, VERIFY_SECONDS
 from .procedure.vehicle import VEHICLE_TARGET_DEG
-from .solver.coverage import coverage
-from .solver.ellipsoid import sphere_seed
+from .procedure.collection import Coverage
 
 log = logging.getLogger("vnhost")
 _INTERRUPTED = object()
@@ -41,6 +40,7 @@ class Progress:
         self._last = None
         self._drawn = False
         self._advice = None
+        self._pending = self._logged = None
 
     def columns(self):
         try:
@@ -61,15 +61,21 @@ class Progress:
             self.stream.flush()
             self._drawn = True
         elif self._last is None or elapsed - self._last >= self.EVERY:
-            self._last = elapsed
+            self._last, self._pending, self._logged = elapsed, None, text
             log.info("%s", text + ("; " + advice if advice else ""))
+        elif text != self._logged:
+            self._pending = text     # shown by ``done``: the last figures are always logged
 
     def done(self):
-        """End the line being rewritten, so that what follows starts on a line of its own."""
+        """End the line being rewritten, so that what follows starts on a line of its own; elsewhere,
+        log the last line held back, so that the last figures logged are the last measured."""
         if self.tty and self._drawn:
             self.stream.write("\n")
             self.stream.flush()
         self._drawn = False
+        if self._pending is not None:
+            log.info("%s", self._pending)
+            self._pending, self._logged = None, self._pending
 
 
 def fit(text, width):
@@ -78,12 +84,18 @@ def fit(text, width):
     return text if len(text) <= width else text[:width - 3].rstrip() + "..."
 
 
-def coverage_text(mags):
-    """AN012's bins and the finer grid seen so far, for a recording's progress line."""
-    X = np.asarray(mags, float)
-    centre = sphere_seed(X)[0] if len(X) >= 10 else X.mean(axis=0)
-    cov = coverage(X, centre)
-    return "bins {}/8, grid {:.0f} %".format(cov["bins_filled"], cov["grid_filled_pct"])
+class LiveCoverage:
+    """AN012's bins and the finer grid seen so far, for a recording's live line: once seen they stay
+    seen, counted as calibrate's live line counts them (``procedure.collection.Coverage``)."""
+
+    def __init__(self):
+        self.seen = Coverage()
+
+    def text(self, mags):
+        X = np.asarray(mags, float).reshape(-1, 3)
+        centre = self.seen.centre_for(None, X) if len(X) >= 10 else X.mean(axis=0)
+        cov = self.seen.grow(X, centre)
+        return "bins {}/8, grid {:.0f} %".format(cov["bins_filled"], cov["grid_filled_pct"])
 
 
 class TerminalUI:

@@ -39,16 +39,19 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
     is never reported healthy). The report is kept under the state directory for vnhost history.
     """
     from ..check import check as measure
-    from ..solver.coverage import sweep_deg
+    from ..solver.coverage import Sweep
     from ..ui import Progress
     progress = Progress()
+    sweep, taken = Sweep(), [0]   # the angle only grows, and its last value is the verdict's
     metrics = metrics_run(metrics_dir, "check", port)
     state_dir = resolve_state_dir(state_dir)
     with open_device(port, baud, state_dir) as device:
         metrics.identified(device.info)
         def show(elapsed, mags):
+            sweep.add(mags[taken[0]:])
+            taken[0] = len(mags)
             progress.show(elapsed, "checking {:.0f}/{:.0f} s, {} samples, the field turned {:.0f} deg".format(
-                elapsed, seconds, len(mags), sweep_deg(mags[-2000:])))
+                elapsed, seconds, len(mags), sweep.degrees))
         try:
             report, samples = measure(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True,
                                       reference=reference)

@@ -31,12 +31,12 @@ def record(port, baud, seconds, output, state_dir):
     """Record raw samples (no user compensation) while the device is turned; registers restored after."""
     from ..record import record as take
     from ..solver.data import write_samples
-    from ..ui import Progress, coverage_text
-    progress = Progress()
+    from ..ui import LiveCoverage, Progress
+    progress, seen = Progress(), LiveCoverage()
     with open_device(port, baud, state_dir) as device:
         def show(elapsed, mags):
             progress.show(elapsed, "recording {:.0f}/{:.0f} s, {} samples, {}".format(
-                elapsed, seconds, len(mags), coverage_text(mags)))
+                elapsed, seconds, len(mags), seen.text(mags)))
         try:
             samples, header = take(device, seconds, show, Journal(state_dir), port)
         finally:

@@ -73,9 +73,14 @@ class Coverage:
         cov = coverage(mags, centre)
         cov.update(suggest(U, self.cells_seen.astype(int)))   # what is still missing of all that was seen
         cov["bins"] = [max(int(n), 1) if seen else 0 for n, seen in zip(cov["bins"], self.bins_seen)]
-        cov["bins_filled"] = int(np.sum(self.bins_seen))
-        cov["grid_filled_pct"] = float(np.mean(self.cells_seen) * 100.0)
+        cov.update(self.figures())
         return cov
+
+    def figures(self):
+        """The coverage as the live line shows it and the report keeps it: the bins and the grid's
+        share seen, and the grid's cells seen (their indices, for the plot's map)."""
+        return {"bins_filled": int(np.sum(self.bins_seen)), "grid_filled_pct": float(np.mean(self.cells_seen) * 100.0),
+                "cells_seen": [int(c) for c in np.flatnonzero(self.cells_seen)]}
 
 
 def gyro_verdict(host, before, data=None):

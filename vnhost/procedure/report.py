@@ -57,8 +57,7 @@ def build(machine):
         "verification": m.verification,
         "reference": m.options.reference.to_json() if m.options.reference is not None else None,
         "envelope": m.vehicle.report(),
-        "coverage": {"bins_filled": m.coverage.get("bins_filled", 0),
-                     "grid_filled_pct": m.coverage.get("grid_filled_pct", 0.0)},
+        "coverage": m.seen.figures(),    # collection's, as its live line showed it (verification's is its own)
         "applied": bool(m.applied and passed), "persisted": m.persisted, "dry_run": m.options.dry_run,
         "restored": m.restored, "flash": m.flash_state(), "backup": m.backup_path,
         "phase_seconds": {k: round(v, 3) for k, v in m.phase_seconds.items()},

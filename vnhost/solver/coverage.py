@@ -76,11 +76,13 @@ def suggest(U, cells=None):
 
 
 def advice(U, missing):
-    """Which way to turn: about an axis perpendicular to the missing direction and the data's mean."""
+    """Which way to turn: about an axis perpendicular to the missing direction and the data's mean.
+    The missing direction is a cell of the grid, finer than AN012's bins: with every bin filled it is
+    still where the field has been seen least, not where it was never seen."""
     k = int(np.argmax(np.abs(missing)))
     sign = "+" if missing[k] > 0 else "-"
     others = [AXES[i] for i in range(3) if i != k]
-    return ("the field has not been seen along the sensor's {}{} axis: turn the device about its {} or {} "
+    return ("the field has been seen least near the sensor's {}{} axis: turn the device about its {} or {} "
             "axis until that axis points along the field (north and down)".format(sign, AXES[k], *others))
 
 
@@ -100,12 +102,55 @@ def plane_axis(U):
     return None
 
 
+SWEEP_RESOLUTION = 0.03   # directions in cells of 0.03 (under 2 deg): one of each cell compared, pair by pair
+SWEEP_FULL_DEG = 179.0    # two directions this far apart are opposite at that resolution: 180 deg
+
+
+class Sweep:
+    """How far the field's direction has turned in the device's frame: the largest angle between two
+    directions seen, each cell of SWEEP_RESOLUTION (the directions rounded) stood for by the first
+    direction seen in it, so within a cell's size of exact (SWEEP_FULL_DEG or more is 180: opposite
+    directions, and no pair need be compared further). Samples are added as they
+    come (``add``) and the angle only grows, so that a live line never goes back and the last one is
+    the verdict's (``sweep_deg`` is this on all the samples at once)."""
+
+    CHUNK = 1024
+    _SPAN = 2 * int(round(1.0 / SWEEP_RESOLUTION)) + 3     # rounded components, shifted to 0 .. _SPAN - 1
+
+    def __init__(self):
+        self.points = np.zeros((0, 3))
+        self.keys = np.zeros(0, np.int64)
+        self.min_dot = 1.0
+
+    def add(self, X):
+        X = np.asarray(X, float).reshape(-1, 3)
+        n = np.linalg.norm(X, axis=1)
+        X = X[n > 0] / n[n > 0][:, None]
+        if not len(X):
+            return self
+        rounded = np.round(X / SWEEP_RESOLUTION).astype(np.int64)
+        shifted = rounded + self._SPAN // 2
+        keys, first = np.unique((shifted[:, 0] * self._SPAN + shifted[:, 1]) * self._SPAN + shifted[:, 2],
+                                return_index=True)
+        fresh = ~np.isin(keys, self.keys)
+        self.keys = np.union1d(self.keys, keys[fresh])
+        U = X[first[fresh]]     # the first direction seen in each cell of the rounding stands for it
+        for start in range(0, len(U), self.CHUNK):
+            if self.min_dot <= -1.0:
+                break
+            chunk = U[start:start + self.CHUNK]
+            everything = np.vstack([self.points, U[:start + self.CHUNK]])
+            self.min_dot = min(self.min_dot, float(np.min(chunk @ everything.T)))
+            if self.min_dot <= -np.cos(np.radians(180.0 - SWEEP_FULL_DEG)):
+                self.min_dot = -1.0
+        self.points = np.vstack([self.points, U])
+        return self
+
+    @property
+    def degrees(self):
+        return float(np.degrees(np.arccos(np.clip(self.min_dot, -1.0, 1.0))))
+
+
 def sweep_deg(X):
-    """The angle through which the field's direction moved: the diameter of the directions' spread."""
-    X = np.asarray(X, float)
-    if len(X) < 2:
-        return 0.0
-    U = X / np.linalg.norm(X, axis=1)[:, None]
-    far = U[np.argmin(U @ U.mean(axis=0))]       # the direction farthest from the mean
-    other = U[np.argmin(U @ far)]                 # and the one farthest from that
-    return float(np.degrees(np.arccos(np.clip(far @ other, -1.0, 1.0))))
+    """The angle through which the field's direction moved (``Sweep`` of all of ``X``)."""
+    return Sweep().add(X).degrees
