@@ -137,7 +137,7 @@ def test_stream_prints_parsed_lines():
     (["info", "--port", "vnsim://?colour=blue"], 78),
     (["info", "--port", "vnsim://?speed=fast"], 78),
     (["info", "--port", "/dev/does-not-exist"], 69),
-    (["register", "read", "99", "--port", FAST], 78),
+    (["register", "read", "99", "--port", FAST], 2),          # an unknown register: a bad argument
 ])
 def test_usage_and_configuration_errors(args, code):
     result = vnhost(*args)

@@ -264,7 +264,8 @@ def test_progress_off_a_terminal_is_a_line_every_few_seconds():
     finally:
         logging.getLogger("vnhost").removeHandler(handler)
     lines = stream.getvalue().splitlines()
-    assert len(lines) == 4 and lines[0] == "vnhost: step 0" and lines[1] == "vnhost: step 50"
+    assert len(lines) == 5 and lines[0] == "vnhost: step 0" and lines[1] == "vnhost: step 50"
+    assert lines[-1] == "vnhost: step 199"          # the last figures, held back, logged when the line ends
 
 
 # ---- units, cron, install ----------------------------------------------------------------------

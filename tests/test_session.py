@@ -74,11 +74,11 @@ def test_a_port_is_named_once():
     assert result.returncode == 74 and result.stderr.count("socket://nohost:1") == 1, result.stderr
 
 
-def test_apply_on_a_file_that_is_not_json_says_what_it_wants(tmp_path):
+def test_apply_on_a_file_that_is_not_json_says_what_it_wants(tmp_path):   # 65: a file of the wrong kind, as for fit
     bad = tmp_path / "bad.json"
     bad.write_text("{bad")
     result = vnhost("apply", str(bad), "--port", "vnsim://?speed=max")
-    assert result.returncode == 78 and "not JSON" in result.stderr and "vnhost fit -o" in result.stderr
+    assert result.returncode == 65 and "not JSON" in result.stderr and "vnhost fit -o" in result.stderr
     assert "Expecting property name" not in result.stderr
 
 
