@@ -26,7 +26,7 @@ import numpy as np
 from .errors import NoResponseError
 from .procedure.limits import DEFAULT_MAX_DIP_SPREAD_DEG, DEFAULT_MAX_NORM_VARIATION_PCT
 from .procedure.streams import COMPENSATED_MAG_TYPES
-from .procedure.validation import verdict
+from .procedure.validation import reported, verdict
 from .solver.coverage import MIN_SWEEP_DEG, sweep_deg
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagAccelRates,
                         MagCalControl, MagCompensation)
@@ -57,16 +57,15 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
     m = verify(samples, max_norm_variation=max_norm_variation, gyro_consistent=gyro_consistent)
     if bound is not None:
         m["heading_error_bound_deg"] = bound(m)
-    out["verification"] = {k: m[k] for k in ("norm_std_pct", "norm_half_range_pct", "dip_deg", "dip_spread_deg",
-                                             "heading_error_bound_deg")}
     cov = coverage(X, np.zeros(3))
+    judged = verdict(m, max_norm_variation, max_dip_spread)
+    out["verification"] = reported(m, cov["grid_filled_pct"], judged.passed)     # the shape calibrate's has
     out["coverage"] = {"bins_filled": cov["bins_filled"], "grid_filled_pct": cov["grid_filled_pct"]}
     if cov["grid_filled_pct"] >= MIN_RESIDUAL_GRID_PCT:
         centre = sphere_seed(X)[0]
         out["residual_hard_iron"] = [float(v) for v in centre]
         out["residual_hard_iron_pct"] = 100.0 * float(np.linalg.norm(centre)) / max(1e-12, m["norm_median"])
     problems = []
-    judged = verdict(m, max_norm_variation, max_dip_spread)
     if not judged.norm_ok:
         problems.append("the norm varies by {:.2f} % (half-range), limit {} %".format(
             m["norm_half_range_pct"], max_norm_variation))

@@ -71,11 +71,18 @@ def verification(data, C, B, options, rotation_cov=None, gyro_consistent=None, p
     grid = coverage(X, np.zeros(3))["grid_filled_pct"]
     needed = 0.0 if planar else MIN_VERIFY_GRID_PCT
     v = verdict(m, options.max_norm_variation, options.max_dip_spread)
+    return reported(m, grid, v.passed and grid >= needed)
+
+
+def reported(metrics, grid_filled_pct, passed):
+    """A verification as reports keep it, one shape for calibrate's and check's: ``metrics``
+    (``solver.metrics.verify``'s), the share of the grid the judged samples cover, the verdict."""
+    m = metrics
     return {"norm_std_pct": m["norm_std_pct"], "norm_half_range_pct": m["norm_half_range_pct"],
             "samples": m["samples"], "dip_deg": m["dip_deg"], "dip_spread_deg": m["dip_spread_deg"],
             "dip_noise_deg": m["dip_noise_deg"], "dip_samples": m["dip_samples"],
-            "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid,
-            "passed": bool(v.passed and grid >= needed), "vertical": m["vertical"]}
+            "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid_filled_pct,
+            "passed": bool(passed), "vertical": m["vertical"]}
 
 
 def failed_words(v, options):
