@@ -314,18 +314,34 @@ def _figures(err, pattern):
     return [tuple(float(g) for g in m.groups()) for m in re.finditer(pattern, err)]
 
 
-def test_the_coverage_shown_live_is_the_reports_and_the_plots(capsys, tmp_path):
-    state = str(tmp_path / "state")
-    code, out, err = run(capsys, "calibrate", "--port", "vnsim://?speed=max", "--yes", "--json", "--state-dir", state)
-    assert code == 0, err
-    report = json.loads(out)
+@pytest.fixture(scope="module")
+def unattended(tmp_path_factory):
+    """One unattended calibration on the simulator (a subprocess at a 100-column width, stderr not a
+    terminal): its stdout, stderr, JSON report and state directory."""
+    import os
+    import subprocess
+    import sys
+    folder = tmp_path_factory.mktemp("unattended")
+    environment = {k: v for k, v in os.environ.items() if not k.startswith("VNHOST_") or k == "VNHOST_LOCK_DIR"}
+    environment["COLUMNS"] = "100"
+    state, report = str(folder / "state"), str(folder / "report.json")
+    done = subprocess.run([sys.executable, "-m", "vnhost", "calibrate", "--port", "vnsim://?speed=max", "--yes",
+                           "--state-dir", state, "--report", report], capture_output=True, text=True, timeout=300,
+                          env=environment, stdin=subprocess.DEVNULL)
+    assert done.returncode == 0, done.stderr
+    with open(report) as f:
+        return {"out": done.stdout, "err": done.stderr, "report": json.load(f), "state": state}
+
+
+def test_the_coverage_shown_live_is_the_reports_and_the_plots(unattended):
+    report, err = unattended["report"], unattended["err"]
     live = _figures(err, r"bins \[[#.]{8}\] (\d)/8, grid (\d+) %")
     assert live and live == sorted(live)                       # bins and cells once seen stay seen
     coverage = report["coverage"]
     assert live[-1] == (coverage["bins_filled"], round(coverage["grid_filled_pct"]))
     assert len(coverage["cells_seen"]) == round(coverage["grid_filled_pct"])
     from vnhost import history, plot       # the plot's map, without drawing it (matplotlib is not needed)
-    drawing = plot.load(history.load(state)[0]["path"])
+    drawing = plot.load(history.load(unattended["state"])[0]["path"])
     _, seen, title = plot.coverage_map(drawing, drawing.samples.mag)
     assert "bins {}/8, grid {:.0f} % of 100 equal-area cells (as shown live and in the report)".format(
         coverage["bins_filled"], coverage["grid_filled_pct"]) in title
@@ -361,3 +377,54 @@ def test_the_advice_with_every_bin_filled_does_not_say_a_direction_was_never_see
         live.add(X[start:start + 37])
     assert live.degrees == pytest.approx(sweep_deg(X)) == pytest.approx(150, abs=2)
     assert sweep_deg(X[rng.permutation(600)]) == pytest.approx(150, abs=2)
+
+
+# ---- one shape of verification; notes only for someone there; predicted and measured named apart --
+
+def test_a_checks_verification_has_the_shape_of_a_calibrations(capsys, unattended, tmp_path):
+    code, out, err = run(capsys, "check", "--port", "vnsim://?speed=max&calibrated=1", "--seconds", "20", "--json",
+                         "--state-dir", str(tmp_path))
+    assert code == 0, err
+    assert set(json.loads(out)["verification"]) == set(unattended["report"]["verification"])
+
+
+def test_an_unattended_run_prints_no_note_for_a_person_and_no_note_twice(unattended):
+    from vnhost.cli.text import STILL_MOVING_NOTE, describe_report
+    assert "power-cycle" not in unattended["out"] and "note: " + STILL_MOVING_NOTE not in unattended["out"]
+    report = dict(unattended["report"], notes=[STILL_MOVING_NOTE, "collection ended early by the operator",
+                                               "collection ended early by the operator"])
+    attended = describe_report(report)
+    assert "power-cycle the sensor" in attended and attended.count("ended early by the operator") == 1
+    assert "power-cycle" not in describe_report(report, attended=False)
+
+
+def test_a_dry_runs_prediction_and_its_measured_bound_are_named_apart():
+    from vnhost.cli.text import describe_report
+    from vnhost.procedure.choice import Candidate, choose
+    best, reason = choose([Candidate("host", None, None, 0.46, None, None)])
+    assert reason == "the only candidate (predicted heading error 0.46 deg)"
+    verification = {"norm_std_pct": 1.0, "norm_half_range_pct": 3.4, "dip_deg": 60.0, "dip_spread_deg": 0.3,
+                    "heading_error_bound_deg": 4.86, "grid_filled_pct": 90.0, "passed": False}
+    for key in ("collection_data", "predicted"):           # "predicted": as reports kept before say it
+        text = describe_report({"status": "failed", "reason": "verification_failed", "message": "m", "source": "host",
+                                "source_reason": reason, "solution": None, "applied": False, "persisted": False,
+                                "dry_run": True, "restored": False, "backup": None, "notes": [],
+                                "verification": dict(verification, **{key: True})})
+        assert "source: host (the only candidate (predicted heading error 0.46 deg))" in text
+        assert "verification on the data collected (a dry run): " in text
+        assert "measured heading error bound 4.86 deg: FAILED" in text and "deg predicted" not in text
+
+
+# ---- apply and calibrate: one pair of flags for flash, and apply says where the solution is -----
+
+def test_apply_and_calibrate_take_the_same_flash_flags_and_apply_says_ram_only(capsys, tmp_path):
+    for command in ("apply", "calibrate"):
+        _, out, _ = run(capsys, command, "--help")
+        assert "--persist / --no-persist" in out, command
+    solution = tmp_path / "solution.json"
+    solution.write_text(json.dumps({"C": [[1.01, 0, 0], [0, 0.99, 0], [0, 0, 1]], "B": [0.01, 0, 0], "units": "G"}))
+    common = ["--port", "vnsim://?speed=max", "--state-dir", str(tmp_path / "s")]
+    for flags, words in (([], "in RAM only: it lasts until the next reset"), (["--no-persist"], "in RAM only"),
+                         (["--persist"], "and wrote flash: it survives a reset")):
+        code, out, err = run(capsys, "apply", str(solution), *flags, *common)
+        assert code == 0 and words in out, (flags, err)

@@ -18,7 +18,7 @@ from .common import write_file
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, OutputFile, OutputFolder, check_baud, exits,
                       json_option, metrics_dir_option, metrics_run, number_option, port_options, state_dir_option)
 from .reference import reference_options
-from .text import describe_report
+from .text import applied_text, describe_report
 
 @exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
        e65="rejected (verification failed, planar motion, a gyro that disagrees...); device restored",
@@ -44,7 +44,9 @@ from .text import describe_report
 @number_option("--max-predicted", type=Number(0.0, low_open=True), default=1.5, show_default=True,
                help="Write no solution predicted to leave more heading error than this, degrees (2 sigma, "
                     "worst attitude).")
-@click.option("--no-persist", is_flag=True, help="Apply and verify, but do not write to flash (WNV).")
+@click.option("--persist/--no-persist", default=True, show_default=True,
+              help="Write the verified calibration to flash (WNV), or only apply and verify it (it lasts until the "
+                   "next reset).")
 @click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
 @click.option("--allow-offsets-only", is_flag=True,
               help="On planar motion, calibrate the hard iron in the plane instead of refusing.")
@@ -58,7 +60,7 @@ from .text import describe_report
 @metrics_dir_option
 @reference_options
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
-              max_predicted, no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
+              max_predicted, persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
               report_path, metrics_dir, reference):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
@@ -71,7 +73,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     from ..ui import LogUI, TerminalUI
     interactive = not yes and sys.stdin.isatty() and sys.stderr.isatty()
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
-                      max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
+                      max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=persist,
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
                       confirm=interactive, max_predicted=max_predicted, reference=reference)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
@@ -90,7 +92,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     text = to_json(report)
     if report_path:
         write_file(report_path, text + "\n")
-    click.echo(text if as_json else describe_report(report))
+    click.echo(text if as_json else describe_report(report, attended=interactive))
     failure = runner.machine.failure
     if report["status"] != "passed" and failure is not None:
         raise failure.kind(failure.message)
@@ -101,7 +103,8 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
 @click.command()
 @port_options
 @click.argument("path", metavar="SOLUTION", type=click.Path(exists=True, dir_okay=False))
-@click.option("--persist", is_flag=True, help="Also write the settings to flash (WNV).")
+@click.option("--persist/--no-persist", default=False, show_default=True,
+              help="Also write the settings to flash (WNV), or keep them in RAM only, until the next reset.")
 @click.option("--backup-dir", type=OutputFolder(), default=None,
               help="Where the backup goes (default: STATE_DIR/backups).")
 @state_dir_option(writes=True)
@@ -120,7 +123,7 @@ def apply(port, baud, path, persist, backup_dir, state_dir):
     with open_device(port, baud, state_dir) as device:
         backup, notes = apply_solution(device, C, B, backup_dir or default_backup_dir(state_dir), persist, port,
                                        journal=Journal(state_dir))
-    click.echo("applied {} to register 23{}; backup: {}".format(path, " and wrote flash" if persist else "", backup))
+    click.echo(applied_text(path, persist, backup))
     for note in notes:
         click.echo("note: " + note)
 

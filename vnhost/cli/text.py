@@ -28,7 +28,8 @@ def describe_hopeless(verdict, interactive):
 
 def describe_verification(v):
     """One line of the verification metrics, as calibrate and check print them."""
-    return "norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; heading bound {:.2f} deg".format(
+    return "norm {:.2f} % (1 sigma), {:.2f} % (half-range); dip {} spread {}; measured heading error bound " \
+        "{:.2f} deg".format(
         v["norm_std_pct"], v["norm_half_range_pct"], "-" if v["dip_deg"] is None else "%.2f deg" % v["dip_deg"],
         "-" if v["dip_spread_deg"] is None else "%.2f deg" % v["dip_spread_deg"], v["heading_error_bound_deg"])
 
@@ -56,10 +57,17 @@ def device_outcome(r):
     return "unchanged: nothing had been written to it"
 
 
-def _note(n, r):
-    """A note, with what it means for the person."""
+#: Notes that ask something only of a person at the terminal: not printed when nobody is there
+#: (--yes, or no terminal); the report keeps them all the same.
+FOR_A_PERSON = (STILL_MOVING_NOTE,)
+
+
+def _note(n, r, attended=True):
+    """A note, with what it means for the person (None: nothing to print)."""
     if n == FOLD_NOTE:
         return None  # said in the device line
+    if not attended and n in FOR_A_PERSON:
+        return None
     if n == STILL_MOVING_NOTE:
         return (n + ": the calibration is saved all the same; WNV while moving may disturb the attitude filter "
                 "for a moment, so if the attitude output looks off, power-cycle the sensor (nothing to redo)")
@@ -94,8 +102,14 @@ def _headline(r):
     return "status: {}{}".format(r["status"], " ({})".format(r["reason"]) if r["reason"] else "")
 
 
-def describe_report(r):
-    """A calibration report for a person."""
+def collection_data(v):
+    """Whether a verification judged the data collected (a dry run's), not fresh data."""
+    return bool(v.get("collection_data", v.get("predicted") is True))
+
+
+def describe_report(r, attended=True):
+    """A calibration report for a person; ``attended``: someone is at the terminal (not --yes, not
+    cron), for the notes that ask something of them. A note said once is printed once."""
     lines = [_headline(r), r["message"], "device: " + device_outcome(r)]
     if r["source"]:
         lines.append("source: {} ({})".format(r["source"], r["source_reason"]))
@@ -104,7 +118,8 @@ def describe_report(r):
         lines += describe_vehicle_figures(r)
     v = r["verification"]
     if v:
-        label = "predicted verification" if v.get("predicted") or r["dry_run"] else \
+        # "predicted": the key before it was named for what it is (reports kept before, on disk)
+        label = "verification on the data collected (a dry run)" if collection_data(v) or r["dry_run"] else \
             "verification on held-out collection data" if v.get("held_out") else "verification"
         lines.append("{}: {}{}".format(label, describe_verification(v), "" if v.get("passed", True) else ": FAILED"))
     if r["solution"]:
@@ -112,8 +127,15 @@ def describe_report(r):
             [[round(x, 6) for x in row] for row in r["solution"]["C"]], [round(x, 6) for x in r["solution"]["B"]]))
     lines.append("applied: {}, persisted: {}, restored: {}, flash: {}, backup: {}".format(
         r["applied"], r["persisted"], r["restored"], r.get("flash", "untouched"), r["backup"]))
-    lines += ["note: " + n for n in (_note(n, r) for n in r["notes"]) if n]
+    lines += ["note: " + n for n in (_note(n, r, attended) for n in dict.fromkeys(r["notes"])) if n]
     return "\n".join(lines)
+
+
+def applied_text(path, persisted, backup):
+    """What ``vnhost apply`` did: where the solution is, and for how long."""
+    return "applied {} to register 23, {}; backup: {}".format(path, "and wrote flash: it survives a reset" if persisted
+                                                             else "in RAM only: it lasts until the next reset or power "
+                                                             "cycle (--persist writes it to flash)", backup)
 
 
 def describe_vehicle_figures(r):

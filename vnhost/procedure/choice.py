@@ -59,9 +59,9 @@ def choose(candidates, source="auto"):
     best = min(allowed, key=lambda c: (c.predicted, c.source != "host"))
     others = "; ".join("{} {:.2f} deg".format(c.source, c.predicted) for c in candidates if c is not best)
     if source != "auto":
-        reason = "asked for ({:.2f} deg predicted{})".format(best.predicted, "; " + others if others else "")
+        reason = "asked for (predicted heading error {:.2f} deg{})".format(best.predicted, "; " + others if others else "")
     elif len(allowed) == 1:
-        reason = "the only candidate ({:.2f} deg predicted)".format(best.predicted)
+        reason = "the only candidate (predicted heading error {:.2f} deg)".format(best.predicted)
     else:
         reason = "the smallest predicted heading error: {:.2f} deg ({})".format(best.predicted, others)
     if best.why:

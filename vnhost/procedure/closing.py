@@ -126,7 +126,7 @@ class Closing:
     def _dry_run_done(self, now, raw_data):
         """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
         self.verification = v = self._verification(raw_data, *self.solution)
-        v["predicted"] = True
+        v["collection_data"] = True    # judged on the data collected, not on fresh data
         if not v["passed"]:
             why = ""
             if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:

@@ -61,5 +61,5 @@ def build(machine):
         "applied": bool(m.applied and passed), "persisted": m.persisted, "dry_run": m.options.dry_run,
         "restored": m.restored, "flash": m.flash_state(), "backup": m.backup_path,
         "phase_seconds": {k: round(v, 3) for k, v in m.phase_seconds.items()},
-        "notes": list(m.notes),
+        "notes": list(dict.fromkeys(m.notes)),    # each once, in the order first said
     }
