@@ -428,3 +428,62 @@ def test_apply_and_calibrate_take_the_same_flash_flags_and_apply_says_ram_only(c
                          (["--persist"], "and wrote flash: it survives a reset")):
         code, out, err = run(capsys, "apply", str(solution), *flags, *common)
         assert code == 0 and words in out, (flags, err)
+
+
+# ---- item 5: prose wrapped to the terminal's width (a path may overflow, words may not) ----------
+
+WIDTH = 100
+
+
+def _too_wide(text):
+    """The lines wider than WIDTH that are not one word (a path standing alone may overflow)."""
+    from terminal import screen_lines
+    return [line for line in screen_lines(text) if len(line) > WIDTH and len(line.split()) > 1]
+
+
+def test_every_line_printed_fits_a_100_column_terminal(capsys, monkeypatch, unattended, tmp_path):
+    from terminal import Terminal
+    assert not _too_wide(unattended["out"] + unattended["err"]), _too_wide(unattended["out"] + unattended["err"])
+    with Terminal(["calibrate", "--port", "vnsim://?speed=max", "--no-persist"], tmp_path, columns=WIDTH) as term:
+        term.expect(rb"then press Enter", 60)
+        term.send(b"\n")
+        code = term.wait(180)
+        screen = term.text
+    assert code == 0 and "status: passed" in screen, screen[-2000:]
+    assert "ready to be rotated" in screen and not _too_wide(screen), _too_wide(screen)
+    monkeypatch.setenv("COLUMNS", str(WIDTH))
+    state, recording = str(tmp_path / "s"), str(tmp_path / "r.csv")
+    backup = unattended["report"]["backup"]
+    tour = [
+        ["check", "--port", "vnsim://?speed=max&calibrated=1", "--seconds", "20", "--state-dir", state],
+        ["check", "--port", "vnsim://?speed=max&calibrated=1&drift=0.01,0,0", "--seconds", "20", "--state-dir", state],
+        ["record", "--port", "vnsim://?speed=max&motion_start=0", "--seconds", "20", "-o", recording,
+         "--state-dir", state],
+        ["fit", recording], ["verify", recording], ["history", "--state-dir", unattended["state"]],
+        ["info", "--port", "vnsim://?speed=max", "--state-dir", state],
+        ["register", "write", "--port", "vnsim://?speed=max", "--state-dir", state, "23", "1", "0", "0"],
+        ["register", "read", "--port", "vnsim://?speed=max", "--state-dir", state, "999"],
+        ["apply", backup, "--port", "vnsim://?speed=max", "--state-dir", state],
+        ["restore", recording, "--port", "vnsim://?speed=max", "--state-dir", state],
+        ["calibrate", "--port", "vnsim://?speed=max", "--yes", "--field-strength", "0.69", "--dip", "60"],
+        ["calibrate", "--port", "vnsim://?speed=max&field=5", "--yes", "--state-dir", state],
+        ["check", "--port", "vnsim://?speed=max&motion=still", "--seconds", "10", "--state-dir", state],
+    ]
+    for args in tour:
+        code, out, err = run(capsys, *args)
+        assert not _too_wide(out + err), (args, _too_wide(out + err))
+
+
+def test_wrap_breaks_at_spaces_never_inside_a_word_and_lets_a_path_overflow(monkeypatch):
+    from vnhost.width import columns, wrap
+    path = "/var/lib/vnhost/backups/" + "x" * 120 + ".json"
+    text = "device: calibrated: the solution is in register 23 " * 4 + "backup: " + path + " kept"
+    lines = wrap(text, 40).split("\n")
+    assert "  " + path in lines and all(len(line) <= 40 for line in lines if line.strip() != path)
+    assert " ".join(" ".join(lines).split()) == " ".join(text.split())        # every word, whole, in order
+    assert wrap("  a table row " * 10, 40).split("\n")[1].startswith("    ")   # its indent kept, and more
+    assert wrap(text, None) == text
+    monkeypatch.setenv("COLUMNS", "100")
+    assert columns() == 100
+    monkeypatch.delenv("COLUMNS")
+    assert columns() is None                 # a pipe or a file: lines whole, as scripts expect

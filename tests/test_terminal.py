@@ -26,6 +26,11 @@ def _info(path):
     return json.loads(result.stdout)
 
 
+def _words(text):
+    """The words on the screen, one space apart: prose as read, whatever the width wrapped it to."""
+    return " ".join(re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", text).split())
+
+
 def _interrupt(term):
     """Ctrl-C; returns the exit status and the seconds it took to exit."""
     start = time.monotonic()
@@ -51,10 +56,12 @@ def test_ctrl_c_at_the_first_prompt_exits_130_at_once(tmp_path):
     assert code == 130, text[-2000:]
     assert took < 2.0, took
     assert same_output(output_of(before), output_of(after))
-    assert "Connected: VN-100" in text and re.search(r"Registers [0-9, ]+ and \d+ backed up to \S+", text), text[:2000]
+    # prose is wrapped to the terminal's width (vnhost.width): read its words, not its line breaks
+    assert "Connected: VN-100" in text and re.search(r"Registers [0-9, ]+ and \d+ backed up to \S+", _words(text)), \
+        text[:2000]
     assert "status: aborted (interrupted)" in text
-    assert re.search(r"device: (unchanged|restored)", text), text[-2000:]
-    assert text.count("interrupted (SIGINT, Ctrl-C)") >= 1 and "interrupted by" not in text
+    assert re.search(r"device: (unchanged|restored)", _words(text)), text[-2000:]
+    assert _words(text).count("interrupted (SIGINT, Ctrl-C)") >= 1 and "interrupted by" not in _words(text)
 
 
 def test_ctrl_c_while_collecting_restores_and_says_so_and_the_line_fits(tmp_path):
@@ -76,7 +83,7 @@ def test_ctrl_c_while_collecting_restores_and_says_so_and_the_line_fits(tmp_path
     assert took < 2.0, took
     assert same_output(output_of(before), output_of(after))
     assert "Restoring the registers" in text
-    assert "device: restored from the backup" in text and "restored: True" in text
+    assert "device: restored from the backup" in _words(text) and "restored: True" in _words(text)
     live = _live_lines(text)
     assert live and all(len(line) < COLUMNS for line in live), max(live, key=len)
     resized = _live_lines(after_resize)[1:]
@@ -102,7 +109,7 @@ def test_every_rewritten_line_fits_the_terminal(tmp_path, columns):
     rewritten = [piece for line in text.split("\n") for piece in line.split("\r")[1:]]
     rewritten = [re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", p) for p in rewritten]
     assert rewritten and all(len(p) < columns for p in rewritten), max(rewritten, key=len)
-    assert "device: calibrated" in text and "NOT written to flash" in text
+    assert "device: calibrated" in _words(text) and "NOT written to flash" in _words(text)
 
 
 def test_ctrl_c_at_the_save_prompt_rolls_back(tmp_path):
@@ -110,7 +117,7 @@ def test_ctrl_c_at_the_save_prompt_rolls_back(tmp_path):
                   tmp_path, columns=COLUMNS) as term:
         term.expect(rb"then press Enter", 30)
         term.send(b"\n")
-        term.expect(rb"Hold the device still, then press Enter to save", 120)
+        term.expect(rb"Hold the device still, then press Enter\s+to\s+save", 120)
         time.sleep(0.3)
         code, took = _interrupt(term)
         text = term.text
@@ -118,7 +125,7 @@ def test_ctrl_c_at_the_save_prompt_rolls_back(tmp_path):
     assert took < 2.0, took
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["status"] == "aborted" and report["restored"] and not report["persisted"]
-    assert "device: restored from the backup" in text
+    assert "device: restored from the backup" in _words(text)
 
 
 def test_the_bins_shown_never_decrease(tmp_path):

@@ -36,6 +36,7 @@ The front ends
                         ``reference`` the local-field options
     ui                  progress lines, prompts and live coverage for a person at a terminal
     logs                diagnostics on stderr
+    width               prose wrapped to the terminal's width (stdout, stderr, prompts, errors)
     plot                pictures of any recording and its fit (the ``plot`` extra)
 The simulator
     sim/                ``device`` (``SimulatedVN100``) with ``commands``, ``wire``, ``tables``,

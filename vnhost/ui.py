@@ -17,6 +17,7 @@ from .cli.text import describe_hopeless
 from .procedure.limits import TARGET_PREDICTED_DEG, VERIFY_SECONDS
 from .procedure.vehicle import VEHICLE_TARGET_DEG
 from .procedure.collection import Coverage
+from .width import columns, wrap
 
 log = logging.getLogger("vnhost")
 _INTERRUPTED = object()
@@ -43,11 +44,7 @@ class Progress:
         self._pending = self._logged = None
 
     def columns(self):
-        try:
-            columns = os.get_terminal_size(self.stream.fileno()).columns
-        except (AttributeError, ValueError, OSError):
-            return self.FALLBACK_COLUMNS
-        return columns if columns > 0 else self.FALLBACK_COLUMNS
+        return columns(self.stream) or self.FALLBACK_COLUMNS
 
     def show(self, elapsed, text, advice=None):
         if not log.isEnabledFor(logging.INFO):  # -q
@@ -55,7 +52,7 @@ class Progress:
         if self.tty:
             if advice and advice != self._advice:
                 self.done()
-                self.stream.write(advice + "\n")
+                self.stream.write(wrap(advice, self.columns() - 1) + "\n")
             self._advice = advice
             self.stream.write("\r" + fit(text, self.columns() - 1) + "\x1b[K")
             self.stream.flush()
@@ -122,7 +119,7 @@ class TerminalUI:
 
     def _say(self, text):
         self.progress.done()
-        self.stream.write(text + "\n")
+        self.stream.write(wrap(text, self.progress.columns() - 1) + "\n")
         self.stream.flush()
 
     def event(self, machine, phase, what):

@@ -41,6 +41,7 @@ from .. import __version__
 from ..errors import (ConfigError, InternalError, Interrupted, NoDeviceError, NotEnoughDataError, PortBusyError,
                       PortError, ProtocolError, RejectedError, VnhostError, interrupted_text)
 from ..logs import setup as setup_logging
+from ..width import columns, wrap
 from .lazy import LazyGroup
 
 EXIT_OK = 0
@@ -194,7 +195,11 @@ def _run(argv, outcome):
     except (click.exceptions.Abort, KeyboardInterrupt):
         return _error(interrupted_text(signal.SIGINT), EXIT_SIGNAL[signal.SIGINT])
     except click.ClickException as exc:
-        exc.show()
+        import io
+        import sys
+        shown = io.StringIO()
+        exc.show(file=shown)       # click's usage and "Error: ...", wrapped as every printed line (width)
+        sys.stderr.write(wrap(shown.getvalue().rstrip("\n"), columns(sys.stderr)) + "\n")
         return EXIT_USAGE if isinstance(exc, click.UsageError) else exc.exit_code
     except VnhostError as exc:
         return _error(exc, exit_code(exc))

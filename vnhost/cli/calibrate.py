@@ -18,6 +18,7 @@ from .common import write_file
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, OutputFile, OutputFolder, check_baud, exits,
                       json_option, metrics_dir_option, metrics_run, number_option, port_options, state_dir_option)
 from .reference import reference_options
+from ..width import echo
 from .text import applied_text, describe_report
 
 @exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
@@ -92,7 +93,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     text = to_json(report)
     if report_path:
         write_file(report_path, text + "\n")
-    click.echo(text if as_json else describe_report(report, attended=interactive))
+    click.echo(text) if as_json else echo(describe_report(report, attended=interactive))
     failure = runner.machine.failure
     if report["status"] != "passed" and failure is not None:
         raise failure.kind(failure.message)
@@ -123,9 +124,9 @@ def apply(port, baud, path, persist, backup_dir, state_dir):
     with open_device(port, baud, state_dir) as device:
         backup, notes = apply_solution(device, C, B, backup_dir or default_backup_dir(state_dir), persist, port,
                                        journal=Journal(state_dir))
-    click.echo(applied_text(path, persist, backup))
+    echo(applied_text(path, persist, backup))
     for note in notes:
-        click.echo("note: " + note)
+        echo("note: " + note)
 
 
 @exits(65, *PORT_CODES, e65="not a vnhost backup (it says what the file is)",
@@ -145,7 +146,7 @@ def restore(port, baud, path, force, flash, state_dir):
     from ..procedure.runner import restore_backup
     with open_device(port, baud, state_dir) as device:
         for line in restore_backup(device, path, force, journal=Journal(state_dir), port=port, flash=flash):
-            click.echo(line)
+            echo(line)
 
 
 @exits(*PORT_CODES, e0="the device is as it was (or there was nothing to recover)",
@@ -171,7 +172,7 @@ def recover(port, baud, state_dir):
     for p in ports:
         with Device.open(p, baud=baud) as device:
             for line in complete(device, state_dir, p):
-                click.echo(line)
+                echo(line)
                 done += 1
     if not done:
-        click.echo("nothing to recover: no unfinished journal{}".format(" for " + port if port else ""))
+        echo("nothing to recover: no unfinished journal{}".format(" for " + port if port else ""))

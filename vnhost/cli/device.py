@@ -13,6 +13,7 @@ from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, Calculat
 from ..procedure.journal import Journal
 from .common import log, open_device, to_json
 from .options import Number, PORT_CODES, exits, json_option, number_option, port_options, state_dir_option
+from ..width import echo
 from .text import describe_async, describe_device, describe_register, value_count_text
 
 
@@ -57,7 +58,7 @@ def info(port, baud, as_json, state_dir):
     contrast, refuses to start without register 3 (Serial Number)."""
     with open_device(port, baud, state_dir) as device:
         summary = device_summary(device)
-    click.echo(to_json(summary) if as_json else describe_device(summary, device.generation))
+    click.echo(to_json(summary)) if as_json else echo(describe_device(summary, device.generation))
 
 
 @click.group()
@@ -125,7 +126,7 @@ def _print_register(value, as_json):
     if as_json:
         click.echo(to_json({"id": cls.id, "name": cls.title, "values": value.to_dict()}))
     else:
-        click.echo(describe_register(cls, value.to_dict()))
+        echo(describe_register(cls, value.to_dict()))
 
 
 @exits(66, *PORT_CODES, e66="the asynchronous output is off")
@@ -161,6 +162,6 @@ def stream(port, baud, seconds, as_json, state_dir):
                 click.echo(to_json({"t": t, "type": message.kind, **{
                     k: list(v) if isinstance(v, tuple) else v for k, v in message.values.items()}}, indent=None))
             else:
-                click.echo(describe_async(message, t))
+                echo(describe_async(message, t))
         if device.async_dropped:
             log.warning("%d asynchronous lines were dropped (reader too slow)", device.async_dropped)

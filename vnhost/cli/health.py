@@ -15,6 +15,7 @@ from .common import keep, log, open_device, to_json
 from .options import (MAX_SECONDS, PORT_CODES, Number, exits, json_option, metrics_dir_option, metrics_run,
                       number_option, port_options, state_dir_option)
 from .reference import reference_options
+from ..width import echo
 from .text import describe_check, describe_trend
 
 
@@ -59,7 +60,7 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
             progress.done()
     metrics.measured(report)
     keep(state_dir, "check", report, samples)
-    click.echo(to_json(report) if as_json else describe_check(report))
+    click.echo(to_json(report)) if as_json else echo(describe_check(report))
     if report["status"] == "degraded":
         raise RejectedError(report["message"])
     if report["status"] == "not_enough_motion":
@@ -91,4 +92,4 @@ def history(state_dir, serial, last, as_json):
         log.warning("no reports kept under %s (vnhost calibrate and vnhost check keep them)", state_dir)
         return
     for s, rows in groups.items():
-        click.echo(describe_trend(s, rows, last))
+        echo(describe_trend(s, rows, last))

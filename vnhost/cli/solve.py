@@ -15,6 +15,7 @@ from ..procedure.journal import Journal
 from .common import log, open_device, to_json, write_file
 from .options import (MAX_SECONDS, PORT_CODES, Number, OutputFile, exits, json_option, number_option, port_options,
                       state_dir_option)
+from ..width import echo
 from .text import describe_metrics, describe_solution
 
 DEFAULT_MAX_DIP_SPREAD_DEG = 0.5   # procedure.limits' (which imports numpy), as calibrate and check give it
@@ -45,7 +46,7 @@ def record(port, baud, seconds, output, state_dir):
         write_samples(output, samples, header)
     except OSError as exc:
         raise FileWriteError("cannot write {}: {}".format(output, exc.strerror or exc)) from None
-    click.echo("{} samples written to {}".format(len(samples), output))
+    echo("{} samples written to {}".format(len(samples), output))
 
 
 @exits(65, 78, e65="a fit the data cannot support (planar, too few), or no recording or calibration report")
@@ -97,7 +98,7 @@ def fit(path, model, dip, fmt, as_json, output):
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
     else:
-        click.echo(describe_solution(data))
+        echo(describe_solution(data))
 
 
 @exits(65, 78, e65="the norm or the dip spread is past its limit, or the file is no recording or report")
@@ -132,7 +133,7 @@ def verify(path, solution, max_norm_variation, max_dip_spread, as_json):
     judged = verdict(result, max_norm_variation, max_dip_spread)
     # "passed" as in calibrate's and check's reports; "an012_pass" is its old name, kept for scripts
     result.update({"passed": judged.passed, "an012_pass": judged.passed, "max_dip_spread_deg": max_dip_spread})
-    click.echo(to_json(result) if as_json else describe_metrics(result))
+    click.echo(to_json(result)) if as_json else echo(describe_metrics(result))
     if not judged.passed:
         raise RejectedError("; ".join(
             (["the norm varies by {:.2f} % (half-range), more than {} %".format(
@@ -172,4 +173,4 @@ def plot(path, output):
     """
     from ..plot import draw
     draw(path, output)
-    click.echo("wrote {}".format(output))
+    echo("wrote {}".format(output))
