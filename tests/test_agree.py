@@ -165,9 +165,10 @@ def test_fit_and_verify_name_each_dip_figure_for_what_it_is(capsys, tumble_with_
     same = "spread net of noise {:.2f} deg".format(verified["dip_spread_deg"])
     assert same in fit_text and same in verify_text
     a = fitted["alignment"]
-    scatter = "scatter (1 sigma, noise included) {:.2f} -> {:.2f} deg".format(a["dip_spread_deg_before"],
-                                                                              a["dip_spread_deg_after"])
-    assert scatter in fit_text and "dip spread {:.2f} ->".format(a["dip_spread_deg_before"]) not in fit_text
+    scatter = "scatter (1 sigma, noise included) {:.2f} -> {:.2f} deg".format(a["dip_scatter_deg_before"],
+                                                                              a["dip_scatter_deg_after"])
+    assert scatter in fit_text and "dip spread {:.2f} ->".format(a["dip_scatter_deg_before"]) not in fit_text
+    assert not any(key.startswith("dip_spread") for key in a)      # the scatter is not the spread
     for line in (fit_text + verify_text).splitlines():
         assert len(line) <= 100, line
 
@@ -487,3 +488,16 @@ def test_wrap_breaks_at_spaces_never_inside_a_word_and_lets_a_path_overflow(monk
     assert columns() == 100
     monkeypatch.delenv("COLUMNS")
     assert columns() is None                 # a pipe or a file: lines whole, as scripts expect
+
+
+# ---- one word per idea: a check's input is not a calibration's source ---------------------------
+
+def test_a_checks_input_is_named_apart_from_the_solution_a_calibration_wrote(capsys, unattended, tmp_path):
+    from vnhost.cli.text import describe_check
+    code, out, _ = run(capsys, "check", "--port", "vnsim://?speed=max&calibrated=1", "--seconds", "10", "--json",
+                       "--state-dir", str(tmp_path))
+    report = json.loads(out)
+    assert "source" not in report and report["input"].startswith("asynchronous output")
+    assert unattended["report"]["source"] == "host"                     # a calibration's: the solution written
+    old = dict(report, source=report.pop("input"))                      # a check kept before the rename
+    assert "(asynchronous output" in describe_check(old)

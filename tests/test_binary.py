@@ -129,4 +129,4 @@ def test_check_listens_to_the_binary_output_when_the_ascii_output_is_off(tmp_pat
                     "--state-dir", str(tmp_path))
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
-    assert report["status"] == "healthy" and report["source"].startswith("binary output (register 75")
+    assert report["status"] == "healthy" and report["input"].startswith("binary output (register 75")

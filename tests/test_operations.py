@@ -65,7 +65,7 @@ def test_check_polls_register_20_when_the_stream_carries_no_magnetometer():
         device.write_register(AsyncDataOutputType(1))   # VNYPR: no magnetometer
         device.serial.sim.received.clear()
         report = check(device, 20.0)
-    assert report["status"] == "healthy" and "polling register 20" in report["source"]
+    assert report["status"] == "healthy" and "polling register 20" in report["input"]
     assert report["samples"] >= 100
 
 

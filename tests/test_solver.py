@@ -118,7 +118,7 @@ def test_gravity_alignment_removes_the_rotation_the_symmetric_fit_leaves(seed):
     assert true_full < 0.3
     assert true_full < 2.5 * full.predicted_heading_error_deg      # the prediction is honest
     a = full.alignment
-    assert a["dip_spread_deg_after"] < 0.3 * a["dip_spread_deg_before"]
+    assert a["dip_scatter_deg_after"] < 0.3 * a["dip_scatter_deg_before"]
     assert a["dip_deg_after"] == pytest.approx(60.0, abs=0.5)
 
 

@@ -134,10 +134,10 @@ def check(device, seconds=60.0, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PC
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
-    samples, source = listen(device, seconds, progress)
+    samples, heard = listen(device, seconds, progress)
     judged, gyro_consistent, envelope, bound = check_vehicle(samples, reference)   # a vehicle's: its lean out
     out = judge(judged, max_norm_variation, max_dip_spread, gyro_consistent, bound)
     out.update(envelope=envelope, reference=None if reference is None else reference.to_json())
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
-               seconds=float(seconds), source=source, registers=registers)
+               seconds=float(seconds), input=heard, registers=registers)
     return (out, samples) if with_samples else out

@@ -179,7 +179,7 @@ def describe_check(report):
     if report.get("envelope"):
         lines.append(describe_envelope(report["envelope"]))
     lines.append("samples: {} over {:.0f} s ({}); the field turned {:.0f} deg".format(
-        report["samples"], report["seconds"], report["source"], report["sweep_deg"]))
+        report["samples"], report["seconds"], report.get("input", report.get("source")), report["sweep_deg"]))
     lines.append("device: unchanged (a check writes nothing)")
     return "\n".join(lines)
 
@@ -278,8 +278,10 @@ def describe_solution(data):
     if a and a["observable"]:
         rows.append("aligned with gravity: rotation {:.2f} deg, dip {:.2f} deg".format(
             a["rotation_deg"], a["dip_deg_after"]))
+        # dip_spread_deg_*: the keys' names before they said what they are (files written before)
         rows.append("  the dip's scatter (1 sigma, noise included) {:.2f} -> {:.2f} deg".format(
-            a["dip_spread_deg_before"], a["dip_spread_deg_after"]))
+            a.get("dip_scatter_deg_before", a.get("dip_spread_deg_before")),
+            a.get("dip_scatter_deg_after", a.get("dip_spread_deg_after"))))
     return "\n".join(rows)
 
 
@@ -290,7 +292,7 @@ def describe_metrics(result):
                  result["norm_median"], result["norm_std_pct"], result["norm_half_range_pct"])]
     if result["dip_deg"] is not None:
         lines.append(_dip_spread_text(result))
-    lines.append("heading error bound: {:.2f} deg".format(result["heading_error_bound_deg"]))
+    lines.append("measured heading error bound: {:.2f} deg".format(result["heading_error_bound_deg"]))
     limits = "norm half-range < {} %".format(result["max_norm_variation_pct"])
     if result["dip_deg"] is not None:
         limits += ", dip spread < {} deg".format(result["max_dip_spread_deg"])

@@ -287,11 +287,12 @@ def _correlated(A, t, seconds):
 
 def _dips(out, C, B, X, down, Q):
     if not len(X):
-        out.update({"dip_deg_before": None, "dip_spread_deg_before": None, "dip_deg_after": None,
-                    "dip_spread_deg_after": None})
+        out.update({"dip_deg_before": None, "dip_scatter_deg_before": None, "dip_deg_after": None,
+                    "dip_scatter_deg_after": None})
         return out
     before = dip_angles(C, B, X, down)
     after = dip_angles(Q @ C, B, X, down)
-    out.update({"dip_deg_before": float(np.median(before)), "dip_spread_deg_before": float(np.std(before)),
-                "dip_deg_after": float(np.median(after)), "dip_spread_deg_after": float(np.std(after))})
+    # the scatter (1 sigma, noise included), not verification's dip_spread_deg (net of the noise)
+    out.update({"dip_deg_before": float(np.median(before)), "dip_scatter_deg_before": float(np.std(before)),
+                "dip_deg_after": float(np.median(after)), "dip_scatter_deg_after": float(np.std(after))})
     return out
