@@ -341,6 +341,8 @@ def test_the_coverage_shown_live_is_the_reports_and_the_plots(unattended):
     coverage = report["coverage"]
     assert live[-1] == (coverage["bins_filled"], round(coverage["grid_filled_pct"]))
     assert len(coverage["cells_seen"]) == round(coverage["grid_filled_pct"])
+    verifying = _figures(err, r"verifying on fresh data: (\d+) of \d+ s, grid (\d+) %")
+    assert verifying and verifying[-1][1] == round(report["verification"]["grid_filled_pct"])   # the one judged
     from vnhost import history, plot       # the plot's map, without drawing it (matplotlib is not needed)
     drawing = plot.load(history.load(unattended["state"])[0]["path"])
     _, seen, title = plot.coverage_map(drawing, drawing.samples.mag)

@@ -132,7 +132,7 @@ class TerminalUI:
         elif what == "rotate":
             self._say(self.WORDS["rotate"])
         elif what == "coverage":
-            self.progress.show(0, *live_line(machine))
+            self.progress.show(0, *live_line(machine, phase))
         elif what == "hopeless" and machine.verdicts:
             self._say(describe_hopeless(machine.verdicts[0], True))
         elif what == "phase verify":
@@ -193,7 +193,7 @@ class LogUI:
             self.progress.done()
             log.info("%s (%d %%)", what, machine.progress)
         elif what == "coverage":
-            self.progress.show(len(machine.samples) / 40.0, *live_line(machine))
+            self.progress.show(len(machine.samples) / 40.0, *live_line(machine, phase))
         elif what == "hopeless" and machine.verdicts:
             self.progress.done()
             log.warning("%s", describe_hopeless(machine.verdicts[0], False))
@@ -205,10 +205,11 @@ class LogUI:
         return False
 
 
-def live_line(machine):
-    """The live line while collecting, and the advice (None once there is nothing to advise)."""
+def live_line(machine, phase=None):
+    """The live line while collecting, and the advice (None once there is nothing to advise).
+    ``phase``: the phase the event came from (the machine may have moved on since)."""
     cov = machine.coverage
-    if machine.phase == "verify":   # fresh data: its own coverage, not the bins collection filled
+    if (phase or machine.phase) == "verify":   # fresh data: its own coverage, not the bins collection filled
         return ("verifying on fresh data: {:.0f} of {:.0f} s, grid {:.0f} %, progress {} %".format(
             len(machine.samples) / float(machine.stream_rate()), VERIFY_SECONDS, cov.get("grid_filled_pct", 0.0),
             machine.progress), "Next: " + cov.get("suggestion", "keep turning the device"))

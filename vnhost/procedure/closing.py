@@ -228,6 +228,8 @@ class Closing:
         """Verification's verdict on the fresh ``data`` (``turned``: a vehicle's turned far enough)."""
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
+        self._grow_verify_coverage(data.mag)        # the live line's last grid is the one judged
+        self.events.append(("verify", "coverage"))
         self.verification = v = self._verification(data)
         if self.vehicle.active and not turned:
             raise Failure("verification_no_motion", "the vehicle hardly turned while verifying (less than {:.0f} deg in "
