@@ -146,7 +146,7 @@ def test_interactive_calibration_through_a_terminal(tmp_path):
                 if not chunk:
                     break
                 seen += chunk
-            prompts = seen.count(b"press Enter")
+            prompts = len(re.findall(rb"press\s+Enter", seen))      # prose is wrapped to the terminal's width
             if prompts > answered:
                 os.write(master, b"\n")
                 answered = prompts
@@ -155,7 +155,7 @@ def test_interactive_calibration_through_a_terminal(tmp_path):
         proc.wait(timeout=30)
     finally:
         os.close(master)
-    text = seen.decode("utf-8", "replace")
+    text = " ".join(seen.decode("utf-8", "replace").split())
     assert "magnetically clean environment" in text
     assert "rotate the device around its principal axes" in text
     assert "bins [" in text and "Hold the device still" in text
