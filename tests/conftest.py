@@ -112,7 +112,8 @@ def backend(request):
 
 @pytest.fixture(autouse=True)
 def isolated_home(tmp_path_factory, monkeypatch):
-    """A home of this test's own (HOME, XDG_*, VNHOST_STATE_DIR), inherited by its subprocesses; the
+    """A home of this test's own (HOME, XDG_*, VNHOST_STATE_DIR), inherited by its subprocesses, and no
+    COLUMNS (the tests of the width set their own); the
     temporary folders it makes with ``tempfile`` (TMPDIR for its subprocesses) go in there too, where
     pytest cleans them up with the rest of its temporary paths."""
     home = tmp_path_factory.mktemp("home")
@@ -123,6 +124,7 @@ def isolated_home(tmp_path_factory, monkeypatch):
     (home / "lock").mkdir()
     monkeypatch.setenv("TMPDIR", str(scratch))
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.delenv("COLUMNS", raising=False)   # a shell's width would wrap what tests read (vnhost.width)
     return home
 
 
