@@ -77,7 +77,7 @@ def test_report_fields():
     for key in ("norm_std_pct", "norm_half_range_pct", "samples", "dip_deg", "dip_spread_deg",
                 "heading_error_bound_deg", "passed"):
         assert key in report["verification"]
-    assert set(report["coverage"]) == {"bins_filled", "grid_filled_pct"}
+    assert set(report["coverage"]) == {"bins_filled", "grid_filled_pct", "cells_seen"}   # as the live line counted
 
 
 def test_planar_motion_is_refused_and_the_output_restored():
