@@ -445,15 +445,8 @@ def _too_wide(text):
 
 
 def test_every_line_printed_fits_a_100_column_terminal(capsys, monkeypatch, unattended, tmp_path):
-    from terminal import Terminal
+    # a calibration at a terminal of 100 (and 40) columns: test_terminal.py::test_every_rewritten_line_fits_the_terminal
     assert not _too_wide(unattended["out"] + unattended["err"]), _too_wide(unattended["out"] + unattended["err"])
-    with Terminal(["calibrate", "--port", "vnsim://?speed=max", "--no-persist"], tmp_path, columns=WIDTH) as term:
-        term.expect(rb"then press Enter", 60)
-        term.send(b"\n")
-        code = term.wait(180)
-        screen = term.text
-    assert code == 0 and "status: passed" in screen, screen[-2000:]
-    assert "ready to be rotated" in screen and not _too_wide(screen), _too_wide(screen)
     monkeypatch.setenv("COLUMNS", str(WIDTH))
     state, recording = str(tmp_path / "s"), str(tmp_path / "r.csv")
     backup = unattended["report"]["backup"]

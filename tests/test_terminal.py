@@ -110,6 +110,9 @@ def test_every_rewritten_line_fits_the_terminal(tmp_path, columns):
     rewritten = [re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", p) for p in rewritten]
     assert rewritten and all(len(p) < columns for p in rewritten), max(rewritten, key=len)
     assert "device: calibrated" in _words(text) and "NOT written to flash" in _words(text)
+    # every line, prompts and summary included, is wrapped to the width unless one word (a path) needs more
+    wide = [line for line in screen_lines(text) if len(line) > columns and len(line.split()) > 1]
+    assert not wide, wide
 
 
 def test_ctrl_c_at_the_save_prompt_rolls_back(tmp_path):
