@@ -65,7 +65,7 @@ def test_check_polls_register_20_when_the_stream_carries_no_magnetometer():
         device.write_register(AsyncDataOutputType(1))   # VNYPR: no magnetometer
         device.serial.sim.received.clear()
         report = check(device, 20.0)
-    assert report["status"] == "healthy" and "polling register 20" in report["source"]
+    assert report["status"] == "healthy" and "polling register 20" in report["input"]
     assert report["samples"] >= 100
 
 
@@ -264,7 +264,8 @@ def test_progress_off_a_terminal_is_a_line_every_few_seconds():
     finally:
         logging.getLogger("vnhost").removeHandler(handler)
     lines = stream.getvalue().splitlines()
-    assert len(lines) == 4 and lines[0] == "vnhost: step 0" and lines[1] == "vnhost: step 50"
+    assert len(lines) == 5 and lines[0] == "vnhost: step 0" and lines[1] == "vnhost: step 50"
+    assert lines[-1] == "vnhost: step 199"          # the last figures, held back, logged when the line ends
 
 
 # ---- units, cron, install ----------------------------------------------------------------------

@@ -10,10 +10,12 @@ plot) are imported when the command runs, first thing in its body, so that ``--h
 import click
 
 from ..errors import ConfigError, FileWriteError, RejectedError
+from ..files import report_kind
 from ..procedure.journal import Journal
 from .common import log, open_device, to_json, write_file
 from .options import (MAX_SECONDS, PORT_CODES, Number, OutputFile, exits, json_option, number_option, port_options,
                       state_dir_option)
+from ..width import echo
 from .text import describe_metrics, describe_solution
 
 DEFAULT_MAX_DIP_SPREAD_DEG = 0.5   # procedure.limits' (which imports numpy), as calibrate and check give it
@@ -30,12 +32,12 @@ def record(port, baud, seconds, output, state_dir):
     """Record raw samples (no user compensation) while the device is turned; registers restored after."""
     from ..record import record as take
     from ..solver.data import write_samples
-    from ..ui import Progress, coverage_text
-    progress = Progress()
+    from ..ui import LiveCoverage, Progress
+    progress, seen = Progress(), LiveCoverage()
     with open_device(port, baud, state_dir) as device:
         def show(elapsed, mags):
             progress.show(elapsed, "recording {:.0f}/{:.0f} s, {} samples, {}".format(
-                elapsed, seconds, len(mags), coverage_text(mags)))
+                elapsed, seconds, len(mags), seen.text(mags)))
         try:
             samples, header = take(device, seconds, show, Journal(state_dir), port)
         finally:
@@ -44,7 +46,7 @@ def record(port, baud, seconds, output, state_dir):
         write_samples(output, samples, header)
     except OSError as exc:
         raise FileWriteError("cannot write {}: {}".format(output, exc.strerror or exc)) from None
-    click.echo("{} samples written to {}".format(len(samples), output))
+    echo("{} samples written to {}".format(len(samples), output))
 
 
 @exits(65, 78, e65="a fit the data cannot support (planar, too few), or no recording or calibration report")
@@ -65,7 +67,7 @@ def fit(path, model, dip, fmt, as_json, output):
     FILE_OR_REPORT is a sample file or a report kept by vnhost calibrate (its samples).
     """
     from ..procedure.validation import verdict
-    from ..solver.data import read_recording, report_kind
+    from ..solver.data import read_recording
     from ..solver.fit import fit as solve
     from ..solver.formats import render
     from ..solver.metrics import verify
@@ -96,7 +98,7 @@ def fit(path, model, dip, fmt, as_json, output):
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
     else:
-        click.echo(describe_solution(data))
+        echo(describe_solution(data))
 
 
 @exits(65, 78, e65="the norm or the dip spread is past its limit, or the file is no recording or report")
@@ -119,7 +121,7 @@ def verify(path, solution, max_norm_variation, max_dip_spread, as_json):
     accelerometer columns, the dip's spread net of noise under --max-dip-spread. Exit 65 when not.
     """
     from ..procedure.validation import verdict
-    from ..solver.data import read_recording, report_kind
+    from ..solver.data import read_recording
     from ..solver.formats import load_solution
     from ..solver.metrics import verify as measure
     samples, report = read_recording(path)
@@ -131,7 +133,7 @@ def verify(path, solution, max_norm_variation, max_dip_spread, as_json):
     judged = verdict(result, max_norm_variation, max_dip_spread)
     # "passed" as in calibrate's and check's reports; "an012_pass" is its old name, kept for scripts
     result.update({"passed": judged.passed, "an012_pass": judged.passed, "max_dip_spread_deg": max_dip_spread})
-    click.echo(to_json(result) if as_json else describe_metrics(result))
+    click.echo(to_json(result)) if as_json else echo(describe_metrics(result))
     if not judged.passed:
         raise RejectedError("; ".join(
             (["the norm varies by {:.2f} % (half-range), more than {} %".format(
@@ -144,7 +146,6 @@ def _report_solution(path, report):
     """(C, B, None) to verify a report's samples with: the solution a calibration wrote, or nothing
     (a sample file; a check's samples, compensated already; a calibration that wrote none)."""
     import numpy as np
-    from ..solver.data import report_kind
     if report is None or report_kind(report) == "check":
         return None, None, None
     written = report.get("solution")
@@ -172,4 +173,4 @@ def plot(path, output):
     """
     from ..plot import draw
     draw(path, output)
-    click.echo("wrote {}".format(output))
+    echo("wrote {}".format(output))

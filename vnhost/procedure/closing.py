@@ -70,7 +70,7 @@ class Closing:
     def _dry_run_done(self, now, raw_data):
         """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
         self.verification = v = self._verification(raw_data, *self.solution)
-        v["predicted"] = True
+        v["collection_data"] = True    # judged on the data collected, not on fresh data
         if not v["passed"]:
             why = ""
             if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
@@ -164,6 +164,8 @@ class Closing:
         """Verification's verdict on the fresh ``data`` (``turned``: a vehicle's turned far enough)."""
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
+        self._grow_verify_coverage(data.mag)        # the live line's last grid is the one judged
+        self.events.append(("verify", "coverage"))
         self.verification = v = self._verification(data)
         self.verification = v = self.rules.judged(self, v, turned)   # the held-out data's where the fresh are too few
         if v["dip_spread_deg"] is None and v["vertical"] is not None:
