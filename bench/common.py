@@ -15,7 +15,8 @@ import time
 from collections import namedtuple
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))   # run from a clone without installing
+# vnhost from the clone without installing; the harnesses beside the tests (montecarlo, recording)
+sys.path[:0] = [os.path.dirname(HERE), os.path.join(os.path.dirname(HERE), "tests")]
 
 Row = namedtuple("Row", "bench case figure baseline ratio target met")
 COLUMNS = ("#", "case", "figure", "baseline or peer (same run)", "ratio", "target", "met")

@@ -22,7 +22,7 @@ MUST_REFUSE = ("gyro_sign", "gyro_deg", "gyro_time_0.9", "gyro_time_1.1", "plana
 
 def _one(job):
     kind, name, options, target = job
-    from vnhost.sim import montecarlo as mc
+    import montecarlo as mc
     if kind == "sim":
         run = mc.calibrate_once(options)
     else:
@@ -38,7 +38,7 @@ def _one(job):
 
 
 def jobs(kind, seeds, only):
-    from vnhost.sim import montecarlo as mc
+    import montecarlo as mc
     if kind == "matrix":
         from independent.scenarios import matrix
         for name, o, target in matrix(max(seeds)):

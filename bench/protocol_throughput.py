@@ -19,7 +19,7 @@ TARGET_RATIO = 2.5
 
 def stream(n=20000):
     """``n`` VNYMR lines as a VN-100 prints them (from the simulator), one bytes object."""
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     samples, _ = simulate(n / 40.0 + 1, seed=3)
     lines = []
     for k in range(n):

@@ -1,6 +1,6 @@
 """Benchmark 9: whole calibrations over device behaviour vnhost did not choose (issues 12 and 21).
 
-A seeded Monte Carlo (``vnhost.sim.montecarlo``): unattended ``calibrate``, virtual time, over the
+A seeded Monte Carlo (``tests/montecarlo.py``): unattended ``calibrate``, virtual time, over the
 simulator's variants (hand acceleration to 1 m/s^2, turning to 300 deg/s, a poor gyro, a gyro with
 the wrong sign or in deg/s, sample jitter with USB lumps and a fast clock, both on-board
 estimators, AN012's three revolutions, still moments), over the literature's effects on the
@@ -20,7 +20,7 @@ pass is a miss in "within target" and in coverage.
 """
 
 import common
-from vnhost.sim import montecarlo as mc
+import montecarlo as mc
 from vnhost.solver.align import MAX_ROTATION_DEG
 
 RUNS = 60              # per device model; --quick: 12

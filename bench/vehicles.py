@@ -26,7 +26,7 @@ import numpy as np
 
 import common
 from vnhost.reference import given
-from vnhost.sim import montecarlo as mc
+import montecarlo as mc
 
 RUNS = 6                           # per vehicle of the simulator; the independent models get half; --quick: 2
 REFERENCE = given(0.5, 60.0)

@@ -14,8 +14,8 @@ import pytest
 
 from vnhost.geometry import rotation_vector_of
 from vnhost.procedure.choice import Candidate, choose, heading_differences, predicted
-from vnhost.sim import montecarlo as mc
-from vnhost.sim.recording import simulate
+import montecarlo as mc
+from recording import simulate
 from vnhost.solver import align as alignment
 from vnhost.solver.fit import fit
 from vnhost.solver.carry import frames as _frames, steps as _steps

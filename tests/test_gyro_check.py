@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from vnhost.sim import montecarlo as mc
-from vnhost.sim.recording import simulate
+import montecarlo as mc
+from recording import simulate
 from vnhost.solver.stillness import GYRO_SCALE_TOLERANCE, check_gyro
 from vnhost.solver.vertical import GYRO_FIT_SIGMAS, _calibrate_gyro, vertical
 

@@ -10,8 +10,8 @@ import pytest
 
 from vnhost.procedure.collection import held_still
 from vnhost.procedure.limits import HELD_DEG, HELD_SECONDS
-from vnhost.sim import montecarlo as mc
-from vnhost.sim.recording import simulate
+import montecarlo as mc
+from recording import simulate
 from vnhost.solver.holdout import held_out, judged
 from vnhost.solver.metrics import verify
 

@@ -174,7 +174,7 @@ def _png_size(path):
 
 def test_plot_renders_a_png_of_a_recording_and_of_kept_reports(tmp_path):
     pytest.importorskip("matplotlib")
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     from vnhost.solver.data import write_samples
     samples, _ = simulate(40, seed=2)
     recording = str(tmp_path / "rec.csv")

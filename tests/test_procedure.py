@@ -341,7 +341,7 @@ def test_a_vnimu_stream_is_switched_since_its_magnetometer_is_uncompensated():
     is far from identity, reading VNIMU as compensated would have solved the wrong frame."""
     from vnhost.procedure.streams import LISTENED_TYPES, stream_writes
     from vnhost.registers import AsyncDataOutputFrequency, AsyncDataOutputType
-    from vnhost.sim.montecarlo import calibrate_once
+    from montecarlo import calibrate_once
     saved = {AsyncDataOutputType: AsyncDataOutputType(19), AsyncDataOutputFrequency: AsyncDataOutputFrequency(40)}
     assert 19 not in LISTENED_TYPES
     assert stream_writes(saved)[1] == [Write(AsyncDataOutputType(14), True)]

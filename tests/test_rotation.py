@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from vnhost.geometry import rotation_vector
-from vnhost.sim import montecarlo as mc
-from vnhost.sim.recording import simulate
+import montecarlo as mc
+from recording import simulate
 from vnhost.solver import align as alignment
 from vnhost.solver import inertial
 from vnhost.solver.data import Samples

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from vnhost.geometry import attitude_grid, headings, rotation_vector, rotation_vector_of
-from vnhost.sim import montecarlo as mc
+import montecarlo as mc
 from vnhost.sim.device import SimulatedVN100
 from vnhost.sim.options import from_url
 from vnhost.sim.world import SOFT_IRON_STRETCH, draw_induced_soft_iron

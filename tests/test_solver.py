@@ -97,7 +97,7 @@ def test_the_model_ladder_picks_what_the_coverage_supports(kind, models):
 
 
 def test_planar_simulated_motion_is_refused_with_a_reason():
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     samples, _ = simulate(40, motion="planar", seed=2)
     with pytest.raises(RejectedError) as info:
         fit(samples)
@@ -107,7 +107,7 @@ def test_planar_simulated_motion_is_refused_with_a_reason():
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_gravity_alignment_removes_the_rotation_the_symmetric_fit_leaves(seed):
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     samples, engine = simulate(60, motion="tumble", seed=seed)
     full = fit(samples)
     symmetric = fit(samples, model=9)
@@ -143,7 +143,7 @@ def test_gauge_keeps_the_data_radius_and_det_1():
 
 
 def test_outliers_and_disturbed_segments_are_removed_and_reported():
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     samples, engine = simulate(60, motion="tumble", seed=4)
     X = samples.mag.copy()
     X[::97] += 0.3                                   # spikes
@@ -184,7 +184,7 @@ def test_verification_metrics():
 
 
 def test_verification_with_gravity_sees_a_rotation_the_norm_cannot():
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     samples, engine = simulate(40, motion="tumble", seed=1)
     symmetric = fit(samples, model=9)
     full = fit(samples)
@@ -273,7 +273,7 @@ def test_reader_takes_header_lines_nan_lines_and_magneto_input(tmp_path):
 
 
 def test_own_format_round_trips(tmp_path):
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     samples, _ = simulate(5, seed=1)
     path = str(tmp_path / "r.csv")
     write_samples(path, samples, {"firmware": "2.1.0.0"})

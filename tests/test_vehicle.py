@@ -13,7 +13,7 @@ from test_cli import vnhost
 from vnhost.errors import ConfigError
 from vnhost.procedure.vehicle import motion
 from vnhost.reference import BadReference, given, parse_location, resolve
-from vnhost.sim import montecarlo as mc
+import montecarlo as mc
 from vnhost.sim.device import SimulatedVN100
 from vnhost.sim.envelope_truth import envelope_errors
 from vnhost.sim.truth import effective

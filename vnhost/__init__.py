@@ -41,8 +41,9 @@ The simulator
     sim/                ``device`` (``SimulatedVN100``) with ``commands``, ``wire``, ``tables``,
                         ``pipeline``, ``faults``, ``binary_output``; ``world``, ``motion``,
                         ``vehicles``, ``estimator``, ``truth``, ``envelope_truth``; ``clock``,
-                        ``pty``, ``serve``, ``options``, ``profiles``, ``recording``;
-                        ``montecarlo`` (whole calibrations over variants)
+                        ``pty``, ``serve``, ``options``, ``profiles``
+(Harnesses of the tests and benchmarks, not shipped, sit beside the tests: ``tests/montecarlo.py``,
+whole calibrations over variants, and ``tests/recording.py``, raw samples from the simulator.)
 """
 
 __version__ = "0.1.0"

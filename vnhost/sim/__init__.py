@@ -8,6 +8,6 @@ hard/soft-iron estimator) and ``tables`` (its own register tables, written from 
 imported from the client). ``world`` holds the field it measures, ``motion`` how it moves, ``truth``
 what remains of the error, ``clock`` the time it runs on, ``options`` the settings shared by the
 ``vnsim://`` URL and ``vnhost sim``, ``profiles`` the firmware generations; ``pty`` serves it on a
-pseudo-terminal, ``recording`` plays a host that takes raw samples, ``montecarlo`` runs whole
-calibrations over its variants.
+pseudo-terminal. (The harnesses that play a host taking raw samples and run whole calibrations over
+its variants are the tests' and benchmarks': ``tests/recording.py``, ``tests/montecarlo.py``.)
 """

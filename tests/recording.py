@@ -7,9 +7,9 @@ motion started at once, and returns (Samples, engine): the engine holds the trut
 
 import numpy as np
 
-from ..protocol import LineSplitter, frame, parse_async, parse_packet
-from ..solver.data import Samples
-from .device import SimulatedVN100
+from vnhost.protocol import LineSplitter, frame, parse_async, parse_packet
+from vnhost.solver.data import Samples
+from vnhost.sim.device import SimulatedVN100
 
 
 def simulate(seconds, rate=40, **options):

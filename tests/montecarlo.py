@@ -12,6 +12,9 @@ them, judged by the device model over attitudes it chooses: ``sim.truth``, or an
 ``summary`` can say how often the bounds held. A run that did not pass is a miss in every share
 ``summary`` gives. ``LITERATURE`` is the matrix over the literature's effects (``sim.world``'s
 draws). ``python bench/variants.py`` prints it.
+
+A harness of the tests and benchmarks, not of the product: it sits beside the tests (``import
+montecarlo`` from tests/, and from bench/ scripts, which put tests/ on their path).
 """
 
 import math
@@ -82,11 +85,11 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
     at the end, else ``truth(C, B)`` those of the report's solution (a raw-frame C, B). Returns a dict:
     ``report``, ``true`` (the true errors the device ends with; None where nothing could judge them),
     ``collected``, ``truth`` (C, B -> true errors), ``collect_seconds``."""
-    from ..device import Device
-    from ..procedure.machine import Options
-    from ..procedure.runner import Runner
-    from ..urlhandler.protocol_vnsim import Serial
-    from .clock import VirtualClock
+    from vnhost.device import Device
+    from vnhost.procedure.contract import Options
+    from vnhost.procedure.runner import Runner
+    from vnhost.urlhandler.protocol_vnsim import Serial
+    from vnhost.sim.clock import VirtualClock
     opts = dict(calibrate_options or {})
     opts.setdefault("persist", False)
     with tempfile.TemporaryDirectory() as backups:
@@ -102,7 +105,7 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
             report = runner.run()
     solution = report.get("solution")
     if engine is None:      # the registers the simulated device holds now, judged at this moment
-        from .pipeline import effective
+        from vnhost.sim.pipeline import effective
         held = effective(sim.regs[23], sim.regs[44], sim.regs[47], sim.generation)
         true = sim.truth.errors(*held, t=sim.last_time)
         if report.get("envelope"):    # a vehicle's: judged over its envelope too
@@ -118,8 +121,8 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
 
 def over_envelope(world, solution, envelope):
     """The true heading errors of a report's ``solution`` over the report's ``envelope``."""
-    from ..solver.envelope import Envelope
-    from .envelope_truth import envelope_errors
+    from vnhost.solver.envelope import Envelope
+    from vnhost.sim.envelope_truth import envelope_errors
     return envelope_errors(world, np.array(solution["C"]), np.array(solution["B"]), Envelope.from_json(envelope))
 
 
@@ -169,8 +172,8 @@ def as_truth(value):
 def oracle_seconds(run, target, step=1.0):
     """The earliest collection time after which a host fit of the samples so far would have met
     ``target`` in truth: what an all-knowing completion rule would take."""
-    from ..errors import VnhostError
-    from ..solver.fit import fit
+    from vnhost.errors import VnhostError
+    from vnhost.solver.fit import fit
     data = run["collected"]
     if data is None or data.t is None:
         return None
