@@ -40,11 +40,11 @@ def run(quick=False):
         with Device.open(path) as device:
             device.read_register(MagCompensation)
             streaming = _times(device, reads)
-            device.pause_async()
+            device.transact("ASY", [0])     # asynchronous output paused on this port
             time.sleep(0.2)
             device.async_messages.clear()
             paused = _times(device, reads)
-            device.resume_async()
+            device.transact("ASY", [1])
     finally:
         sim.terminate()
         sim.wait(timeout=10)

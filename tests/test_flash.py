@@ -12,12 +12,13 @@ import pytest
 from faultmatrix import output_map, same_output
 from independent.vn100 import IndependentVN100
 
-from vnhost.device import Device
+from vnhost.device import LONG_TIMEOUT, Device
 from vnhost.errors import NoResponseError
 from vnhost.procedure.journal import Journal, recover
 from vnhost.procedure.machine import Options
 from vnhost.procedure.runner import ATTEMPTS, Runner, restore_backup
 from vnhost.sim.clock import VirtualClock
+from vnhost.sim.device import REBOOT_SECONDS
 from vnhost.urlhandler.protocol_vnsim import Serial
 
 
@@ -36,7 +37,10 @@ def _calibrate(device, state, **options):
 
 
 def _power_cycle(device):
-    device.reset()      # RST: the registers reload from flash, as after a power cut
+    """RST, and the reboot waited out (both models take 1.5 s): the registers reload from flash, as
+    after a power cut."""
+    device.transact("RST", timeout=LONG_TIMEOUT, retries=0)
+    device.clock.sleep(REBOOT_SECONDS)
 
 
 def _wnv_then(device, what, times=1):

@@ -31,7 +31,7 @@ DETECT_ORDER = (115200, 921600, 230400, 460800, 57600, 128000, 38400, 19200, 960
 ATTEMPT_TIMEOUT = 0.25
 #: Retransmits after the first attempt.
 RETRIES = 3
-#: Deadline of WNV, RFS and RST, which take the device a while.
+#: Deadline of WNV, which takes the device a while.
 LONG_TIMEOUT = 2.5
 
 
@@ -338,37 +338,3 @@ class Device:
         """WNV: persist the current registers to flash (send it while the sensor is still)."""
         self.transact("WNV", timeout=LONG_TIMEOUT)
 
-    def reset(self):
-        """RST: reboot; registers reload from flash. Returns once the device answers again."""
-        self.transact("RST", timeout=LONG_TIMEOUT, retries=0)
-        self._await_reboot()
-
-    def restore_factory_settings(self):
-        """RFS: factory settings (115200 baud), then a reboot."""
-        self.transact("RFS", timeout=LONG_TIMEOUT, retries=0)
-        self._set_baud(115200)
-        self._await_reboot()
-
-    def _await_reboot(self):
-        deadline = self.clock.now() + 2 * LONG_TIMEOUT
-        self.clock.sleep(1.0)
-        while True:
-            try:
-                self.transact("RRG", [1], retries=0)
-                return
-            except NoResponseError:
-                if self.clock.now() >= deadline:
-                    raise NoResponseError("the device did not come back after its reset") from None
-
-    def pause_async(self):
-        """ASY,0: stop asynchronous output on this port (registers unchanged)."""
-        self.transact("ASY", [0])
-        self.async_messages.clear()
-
-    def resume_async(self):
-        """ASY,1: resume asynchronous output."""
-        self.transact("ASY", [1])
-
-    def known_disturbance(self, present):
-        """KMD: tell the device a known magnetic disturbance is present (pauses the estimator)."""
-        self.transact("KMD", [1 if present else 0])

@@ -324,11 +324,6 @@ def _block(a, b):
     return out
 
 
-def predicted_heading_error(names, cov, W, R0, dip_deg):
-    """PREDICTION_SIGMAS times the heading error's standard deviation, at the worst attitude of a grid."""
-    return PREDICTION_SIGMAS * float(np.max(heading_sigma_deg(names, cov, W, R0, dip_deg)))
-
-
 def heading_sigma_deg(names, cov, W, R0, dip_deg, grid=None):
     """The heading error's standard deviation (degrees) at each attitude of ``geometry.attitude_grid``
     (or of ``grid``, the same triple: a vehicle's envelope)."""
