@@ -11,7 +11,7 @@ import tempfile
 import numpy as np
 
 from vnhost.device import Device
-from vnhost.procedure.machine import Options
+from vnhost.procedure.contract import Options
 from vnhost.procedure.runner import Runner
 
 MOTIONS = ("tumble", "axes")

@@ -13,7 +13,7 @@ import numpy as np
 import common
 from calibration_runs import MOTIONS, runs, true_worst
 from vnhost.errors import VnhostError
-from vnhost.procedure.machine import TARGET_PREDICTED_DEG
+from vnhost.procedure.limits import TARGET_PREDICTED_DEG
 from vnhost.solver.fit import fit
 
 PX4_BUDGET_S = 6 * 7.0

@@ -29,11 +29,12 @@ import numpy as np
 
 from vnhost.device import Device
 from vnhost.errors import VnhostError
-from vnhost.procedure.journal import Journal, recover
-from vnhost.procedure.machine import Options
-from vnhost.procedure.runner import Quiet, Runner, apply_solution, restore_backup
+from vnhost.procedure.journal import Journal
+from vnhost.procedure.contract import Options
+from vnhost.procedure.recovery import recover, restore_backup
+from vnhost.procedure.runner import Quiet, Runner, apply_solution
 from vnhost.record import record
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 from procmatrix import TOUCHED, differences
 

@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from vnhost.device import Device
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 #: Every register a vnhost command may write (44 is compared field by field: HSIMode and
 #: ConvergeRate exactly, HSIOutput through the output it gives with 23 and 47).

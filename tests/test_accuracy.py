@@ -19,7 +19,8 @@ from recording import simulate
 from vnhost.solver import align as alignment
 from vnhost.solver.fit import fit
 from vnhost.solver.carry import frames as _frames, steps as _steps
-from vnhost.solver.vertical import check_gyro, vertical
+from vnhost.solver.stillness import check_gyro
+from vnhost.solver.vertical import vertical
 
 from independent.vn100 import IndependentVN100
 
@@ -182,7 +183,8 @@ def test_an_inconsistent_gyro_without_still_moments_is_said_and_nothing_written(
 
 
 def test_the_person_is_asked_for_still_moments_when_the_vertical_limits():
-    from vnhost.procedure.machine import Calibration, Options
+    from vnhost.procedure.contract import Options
+    from vnhost.procedure.machine import Calibration
     machine = Calibration(Options(interactive=True))
     samples, _ = simulate(20, seed=10, gyro_units="deg", hand_accel=0.3)
     machine.samples = [(t, m, a, g) for t, m, a, g in zip(samples.t, samples.mag, samples.accel, samples.gyro)]
@@ -236,7 +238,9 @@ def test_monte_carlo_on_the_independent_model(name, options, target, seed):
 def test_verification_ends_instead_of_listening_for_no_time():
     # found on the independent model: a listen of a few ms left before VERIFY_SECONDS does not move
     # a virtual clock, and verification asked for it again and again
-    from vnhost.procedure.machine import VERIFY_SECONDS, Calibration, Failure, Listen, Options
+    from vnhost.procedure.contract import Failure, Listen, Options
+    from vnhost.procedure.limits import VERIFY_SECONDS
+    from vnhost.procedure.machine import Calibration
     machine = Calibration(Options())
     machine._verify_start = 0.0
     with pytest.raises(Failure):                  # too few samples: it judged, it did not listen again

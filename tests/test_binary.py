@@ -16,7 +16,7 @@ from simtools import Bench
 
 from vnhost import binary
 from vnhost.device import Device
-from vnhost.procedure.machine import Options
+from vnhost.procedure.contract import Options
 from vnhost.procedure.runner import Runner
 from vnhost.protocol import crc16
 from vnhost.registers import BinaryOutput1

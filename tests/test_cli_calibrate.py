@@ -14,7 +14,7 @@ import pytest
 
 from fakes import FakeVN100, serve_on_pty
 from test_cli import SimProcess, vnhost
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 
 def output_of(info):

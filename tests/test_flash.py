@@ -14,9 +14,10 @@ from independent.vn100 import IndependentVN100
 
 from vnhost.device import LONG_TIMEOUT, Device
 from vnhost.errors import NoResponseError
-from vnhost.procedure.journal import Journal, recover
-from vnhost.procedure.machine import Options
-from vnhost.procedure.runner import ATTEMPTS, Runner, restore_backup
+from vnhost.procedure.journal import Journal
+from vnhost.procedure.contract import Options
+from vnhost.procedure.recovery import recover, restore_backup
+from vnhost.procedure.runner import ATTEMPTS, Runner
 from vnhost.sim.clock import VirtualClock
 from vnhost.sim.device import REBOOT_SECONDS
 from vnhost.urlhandler.protocol_vnsim import Serial

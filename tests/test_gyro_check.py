@@ -226,7 +226,7 @@ def test_a_wrong_gyro_with_still_moments_to_come_is_not_refused_early():
 
 
 def test_planar_motion_is_refused_early_and_a_person_is_told_at_once():
-    from vnhost.procedure.machine import Options
+    from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import Runner
     from vnhost.device import Device
     import tempfile

@@ -12,11 +12,11 @@ from vnhost.cli import main
 from vnhost.device import Device
 from vnhost.errors import ParseError, ProtocolError
 from vnhost.procedure.backup import write_backup
-from vnhost.procedure.machine import Options
+from vnhost.procedure.contract import Options
 from vnhost.procedure.runner import Quiet, Runner
 from vnhost.protocol import LineSplitter, frame, parse_async, parse_packet
 from vnhost.registers import REGISTERS
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 _printable = st.text(alphabet=st.characters(min_codepoint=0x20, max_codepoint=0x7E), max_size=3000)
 

@@ -8,8 +8,7 @@ FAST = "vnsim://?speed=max&motion_start=0"
 
 
 def test_every_default_location_is_in_the_tests_own_home(isolated_home, real_state):
-    from vnhost.history import default_state_dir
-    from vnhost.procedure.journal import state_dir
+    from vnhost.files import default_state_dir, state_dir
     watched, _ = real_state
     home = str(isolated_home)
     assert os.path.expanduser("~") == home

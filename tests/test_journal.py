@@ -14,7 +14,8 @@ from test_cli_calibrate import output_of, same_output
 
 from vnhost.device import Device
 from vnhost.procedure.backup import encode_registers
-from vnhost.procedure.journal import Journal, recover
+from vnhost.procedure.journal import Journal
+from vnhost.procedure.recovery import recover
 from vnhost.registers import MagCalControl, MagCompensation
 
 

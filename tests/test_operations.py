@@ -397,7 +397,7 @@ def test_a_signal_raised_while_logging_is_not_swallowed():
 
 def test_calibrate_ended_at_once_refuses_to_solve_and_restores(tmp_path):
     from vnhost.device import Device
-    from vnhost.procedure.machine import Options
+    from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import calibrate
 
     class EnterAtOnce:

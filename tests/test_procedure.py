@@ -9,10 +9,11 @@ import pytest
 
 from vnhost.device import Device
 from vnhost.errors import DeviceError
-from vnhost.procedure.machine import (MIN_BINS_HOST, Calibration, Done, Listen, Options, Persist, Prompt, Read,
-                                      SaveBackup, Write, PHASES)
+from vnhost.procedure.contract import Done, Listen, Options, PHASES, Persist, Prompt, Read, SaveBackup, Write
+from vnhost.procedure.limits import MIN_BINS_HOST
+from vnhost.procedure.machine import Calibration
 from vnhost.procedure.runner import Quiet, Runner, calibrate
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 
 def open_sim(**options):
@@ -247,7 +248,7 @@ def test_sources_onboard_and_host():
 
 def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
     from vnhost.cli import exit_code
-    from vnhost.procedure.runner import restore_backup
+    from vnhost.procedure.recovery import restore_backup
     device = open_sim(seed=11, close_at="12")
     engine = device.serial.sim
     before = output_map(engine)
@@ -354,7 +355,8 @@ def test_a_vnimu_stream_is_switched_since_its_magnetometer_is_uncompensated():
 def test_a_device_without_register_3_is_refused_by_the_machine_before_anything_is_written():
     """A host controller stepping the machine gets the reason, not the device's error: register 3 is
     read as optional (None on a model without it) and the machine fails at identify."""
-    from vnhost.procedure.machine import Calibration, Done, Options, Read
+    from vnhost.procedure.contract import Done, Options, Read
+    from vnhost.procedure.machine import Calibration
     from vnhost.procedure.backup import OPTIONAL
     from vnhost.registers import FirmwareVersion, ModelNumber, SerialNumber
     assert SerialNumber in OPTIONAL

@@ -14,7 +14,7 @@ from faultmatrix import output_map, same_output
 from vnhost.device import Device
 from vnhost.errors import NoResponseError
 from vnhost.procedure.journal import Journal
-from vnhost.procedure.machine import Options
+from vnhost.procedure.contract import Options
 from vnhost.procedure.runner import Runner, apply_solution
 from vnhost.record import record
 

@@ -151,8 +151,9 @@ def test_the_summary_says_what_the_device_holds():
 
 def test_restore_of_a_backup_held_in_folded_form_says_what_it_found(tmp_path):
     from vnhost.device import Device
-    from vnhost.procedure.machine import Options
-    from vnhost.procedure.runner import Runner, restore_backup
+    from vnhost.procedure.contract import Options
+    from vnhost.procedure.recovery import restore_backup
+    from vnhost.procedure.runner import Runner
 
     class InterruptWhileCollecting:
         def __init__(self):

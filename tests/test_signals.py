@@ -14,7 +14,7 @@ from vnhost.cli import exit_code
 from vnhost.device import Device
 from vnhost.errors import InternalError, Interrupted
 from vnhost.procedure.journal import Journal
-from vnhost.procedure.machine import Options
+from vnhost.procedure.contract import Options
 from vnhost.procedure.runner import Quiet, Runner
 from vnhost.cli import main
 

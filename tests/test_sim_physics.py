@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from simtools import Bench, messages, replies
-from vnhost.sim.motion import make_motion, write_motion_file
+from vnhost.sim.motion import write_motion_file
+from vnhost.sim.vehicles import make_motion
 from vnhost.sim.options import AUTO_START_SECONDS
 from vnhost.geometry import compose
 from vnhost.sim.truth import Truth

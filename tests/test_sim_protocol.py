@@ -181,7 +181,7 @@ def test_same_seed_same_bytes():
 
 
 def test_the_truth_measures_the_compensation_the_output_carries():
-    from vnhost.sim.truth import effective
+    from vnhost.sim.pipeline import effective
     rng = np.random.default_rng(3)
     for profile, outputs in (("fw1", (0, 1, 3)), ("fw2", (1, 3)), ("fw3", (1, 3))):
         s = SimulatedVN100({"profile": profile})

@@ -16,7 +16,7 @@ from vnhost.reference import BadReference, given, parse_location, resolve
 import montecarlo as mc
 from vnhost.sim.device import SimulatedVN100
 from vnhost.sim.envelope_truth import envelope_errors
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 from vnhost.solver.data import Samples
 from vnhost.solver.envelope import envelope_grid, envelope_seen, fit_envelope
 
@@ -161,7 +161,7 @@ def test_a_vehicle_calibrates_unattended_over_its_envelope(name, seed):
 
 def test_a_parked_vehicle_gets_not_enough_motion_and_its_output_as_found():
     from vnhost.device import Device
-    from vnhost.procedure.machine import Options
+    from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import Runner
     import tempfile
     with tempfile.TemporaryDirectory() as backups:

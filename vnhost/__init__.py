@@ -26,6 +26,7 @@ The procedure (AN012 as a pure stepped machine, and what drives it)
                         write, rollback), ``machine`` with ``phases``, ``collection`` and ``closing``,
                         ``streams``, ``frames``, ``validation`` (the one verdict), ``choice``,
                         ``report``, ``apply``, ``backup``, ``journal``, ``runner`` (the I/O loop),
+                        ``recovery`` (restore of a backup, the journal's unfinished runs),
                         ``vehicle`` (a vehicle's motion recognised, its completion rule)
     check               the health check of the calibration in place
     record              raw samples recorded, registers left as they were

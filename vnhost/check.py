@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import NoResponseError
 from .procedure.limits import DEFAULT_MAX_DIP_SPREAD_DEG, DEFAULT_MAX_NORM_VARIATION_PCT
-from .procedure.streams import COMPENSATED_MAG_TYPES
+from .protocol import COMPENSATED_MAG_TYPES
 from .procedure.validation import verdict
 from .solver.coverage import MIN_SWEEP_DEG, sweep_deg
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagAccelRates,

@@ -20,7 +20,7 @@ from .registers import (CommunicationProtocolControl, DeviceInfo, FirmwareVersio
                         MagCalControl, ModelNumber, SerialBaudRate, SerialNumber, firmware_generation,
                         register_class)
 
-__all__ = ["Device", "DeviceInfo", "WallClock", "DETECT_ORDER", "ATTEMPT_TIMEOUT", "RETRIES", "LONG_TIMEOUT", "POLL"]
+__all__ = ["Device", "DETECT_ORDER", "ATTEMPT_TIMEOUT", "RETRIES", "LONG_TIMEOUT"]
 
 log = logging.getLogger(__name__)
 

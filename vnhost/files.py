@@ -15,6 +15,20 @@ import os
 BY_ID_HINT = "the serial ports there are: ls -l /dev/serial/by-id/"
 
 
+def default_state_dir():
+    """``$XDG_DATA_HOME/vnhost``, or ``~/.local/share/vnhost`` where XDG_DATA_HOME is not set."""
+    base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
+    return os.path.join(base, "vnhost")
+
+
+def state_dir(explicit=None):
+    """The state directory (reports, backups, the journal): ``explicit``, else ``VNHOST_STATE_DIR``,
+    else the XDG default."""
+    if explicit:
+        return explicit
+    return os.environ.get("VNHOST_STATE_DIR") or default_state_dir()
+
+
 def fsync_dir(directory):
     """fsync a folder (a rename in it is then on disk); best effort."""
     try:

@@ -34,12 +34,6 @@ UNKNOWN_SERIAL = "unknown"
 _NAME = re.compile(r"^(\d{8}T\d{6}(?:\.\d+)?Z)-(calibrate|check)\.json$")
 
 
-def default_state_dir():
-    """``$XDG_DATA_HOME/vnhost``, or ``~/.local/share/vnhost`` where XDG_DATA_HOME is not set."""
-    base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
-    return os.path.join(base, "vnhost")
-
-
 def _stamp(now):
     return now.strftime("%Y%m%dT%H%M%S.%fZ")
 

@@ -11,8 +11,10 @@ import click
 
 from ..device import Device
 from ..errors import RejectedError
+from ..files import state_dir as resolve_state_dir
 from ..procedure.backup import default_backup_dir
-from ..procedure.journal import Journal, in_process, recover as complete, state_dir as resolve_state_dir
+from ..procedure.journal import Journal, in_process
+from ..procedure.recovery import recover as complete, restore_backup
 from .common import keep, open_device, to_json
 from .common import write_file
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, OutputFile, OutputFolder, check_baud, exits,
@@ -66,7 +68,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     applies to register 23, verifies on fresh data, and writes to flash; any failure restores the
     registers. At a terminal it prompts and shows coverage; with --yes or no terminal it never asks.
     """
-    from ..procedure.machine import Options
+    from ..procedure.contract import Options
     from ..procedure.runner import Runner
     from ..ui import LogUI, TerminalUI
     interactive = not yes and sys.stdin.isatty() and sys.stderr.isatty()
@@ -137,7 +139,6 @@ def restore(port, baud, path, force, flash, state_dir):
 
     Flash too (WNV) when vnhost wrote it since the backup was taken, so that a reset brings back
     the backup's values as well."""
-    from ..procedure.runner import restore_backup
     with open_device(port, baud, state_dir) as device:
         for line in restore_backup(device, path, force, journal=Journal(state_dir), port=port, flash=flash):
             click.echo(line)

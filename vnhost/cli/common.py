@@ -1,7 +1,7 @@
 """What the command families share: opening the device, the journal, the state directory, JSON out.
 
 Every command that opens a device goes through ``open_device``, which first completes what a killed
-vnhost left unfinished on it (``procedure.journal``), so no command starts on a device half-changed.
+vnhost left unfinished on it (``procedure.recovery``), so no command starts on a device half-changed.
 Light on purpose (no numpy): every command's ``--help`` imports it.
 """
 
@@ -12,8 +12,9 @@ import click
 
 from ..device import Device
 from ..errors import FileWriteError, VnhostError
+from ..files import atomic_write
 from ..history import save
-from ..procedure.journal import recover
+from ..procedure.recovery import recover
 from .options import from_env
 
 log = logging.getLogger("vnhost")
@@ -25,7 +26,6 @@ def to_json(value, indent=2):
 
 def write_file(path, text):
     """Write an output file (a report, a fit) whole and synced; a failure is vnhost's error (exit 74)."""
-    from ..files import atomic_write
     try:
         atomic_write(path, text)
     except OSError as exc:

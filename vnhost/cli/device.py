@@ -100,9 +100,10 @@ def register_write(port, baud, no_verify, as_json, state_dir, reg, values):
         value = cls.decode(list(values))
     except ParseError as exc:
         raise click.BadParameter(str(exc), param_hint="VALUES") from None
-    from ..procedure import writeback
+    from ..procedure.runner import run_transaction
+    from ..procedure.writeback import Writeback
     with open_device(port, baud, state_dir) as device:
-        machine = writeback.run(device, writeback.Writeback(
+        machine = run_transaction(device, Writeback(
             device.info, [cls], lambda current: ([value], None), "register write", verify=not no_verify,
             intent=["register {}".format(cls.id)], port=port), Journal(state_dir), port)
         result = machine.values[0] if machine.values else machine.saved[cls]

@@ -10,7 +10,7 @@ import click
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..history import by_serial, load, trend
-from ..procedure.journal import state_dir as resolve_state_dir
+from ..files import state_dir as resolve_state_dir
 from .common import keep, log, open_device, to_json
 from .options import (MAX_SECONDS, PORT_CODES, Number, exits, json_option, metrics_dir_option, metrics_run,
                       number_option, port_options, state_dir_option)

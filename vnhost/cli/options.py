@@ -13,6 +13,9 @@ import sys
 
 import click
 
+from .. import files
+from ..files import BY_ID_HINT, folder_problem, state_dir
+from ..metrics import Run
 from ..protocol import BAUD_RATES
 
 #: The longest a check or a recording listens, and a calibration collects: an hour (at 40 Hz,
@@ -127,7 +130,6 @@ BAUD_HELP = "Baud rate to try first (env VNHOST_BAUD); others are tried after it
 def check_port(ctx, param, value):
     """The ``--port`` callback: something named (an empty name opens nothing)."""
     if value is not None and not value.strip():
-        from ..files import BY_ID_HINT
         raise click.BadParameter("the port is empty{}: name the serial device, e.g. /dev/serial/by-id/usb-... ({})"
                                  .format(env_hint(ctx, param), BY_ID_HINT), ctx, param)
     return value
@@ -150,7 +152,6 @@ class _Writable(click.ParamType):
     problem = None
 
     def convert(self, value, param, ctx):
-        from .. import files
         problem = getattr(files, self.problem)(value)
         if problem:
             self.fail(problem + env_hint(ctx, param), param, ctx)
@@ -170,8 +171,6 @@ class OutputFolder(_Writable):
 def _writable_state_dir(ctx, param, value):
     """The state directory of a command that writes in it: checked before anything is done (the
     journal, the backup and the history go there)."""
-    from ..files import folder_problem
-    from ..procedure.journal import state_dir
     resolved = state_dir(value)
     problem = folder_problem(resolved)
     if problem:
@@ -206,7 +205,6 @@ def metrics_dir_option(func):
 def metrics_run(metrics_dir, command, port):
     """The record of this run's figures (``vnhost.metrics.Run``; does nothing without ``metrics_dir``),
     handed to ``cli.main``, which writes it once the exit code is known, whatever the run ended with."""
-    from ..metrics import Run
     run = Run(metrics_dir, command, port)
     ctx = click.get_current_context(silent=True)
     if ctx is not None and isinstance(ctx.find_root().obj, dict):

@@ -10,7 +10,8 @@
   after register 23, the fold, register 23 from (C, B)), ``choice`` (which solution to write),
   ``streams`` (the output listened to), ``report`` (the report's JSON);
 - I/O: ``runner`` (drives a transaction on a ``Device``), ``backup`` (files, restore plans),
-  ``journal`` (intent records that let a later process finish a rollback).
+  ``journal`` (intent records that let a later process finish a rollback), ``recovery`` (``vnhost
+  restore`` of a backup, and the journal's unfinished runs completed: both ``writeback`` transactions).
 
 A host controller steps ``machine.Calibration`` from its own loop; everybody else calls
 ``runner.calibrate(device, Options(...))``.

@@ -10,12 +10,13 @@ said so in the plan. Times, in the file and its name, are UTC like the reports' 
 named in local time, read the same: nothing parses a name).
 """
 
+import errno
 import json
 import os
 import time
 
 from ..errors import ConfigError
-from ..files import atomic_json, fsync_dir  # noqa: F401 (fsync_dir: the journal's, from here as before)
+from ..files import atomic_json, fsync_dir, state_dir
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, BinaryOutput1, BinaryOutput2,
                          BinaryOutput3, CalculatedMagCal,
                          CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation, SerialNumber,
@@ -36,7 +37,6 @@ FOLD_NOTE = ("register 47 cannot be written back: the backed-up on-board solutio
 
 def default_backup_dir(state=None):
     """STATE_DIR/backups, the state directory honouring VNHOST_STATE_DIR: where backups go unless told."""
-    from .journal import state_dir
     return os.path.join(state_dir(state), "backups")
 
 
@@ -57,12 +57,6 @@ def utc_time(stamp=False):
     return time.strftime("%Y%m%dT%H%M%SZ" if stamp else "%Y-%m-%dT%H:%M:%S+0000", time.gmtime())
 
 
-def atomic_write(path, data):
-    """Write ``data`` (JSON) to ``path`` atomically and synced (``files.atomic_json``): after a power
-    cut the file is the old one or the new one, never half of either."""
-    atomic_json(path, data)
-
-
 def write_backup(directory, data):
     """Write ``data`` atomically to a new file in ``directory``; returns its path. A folder that
     cannot be written is a ConfigError naming it (exit 78), never a traceback."""
@@ -75,7 +69,6 @@ def write_backup(directory, data):
 def _write_backup(directory, data):
     """The file is written whole and synced under a temporary name, then linked to its own new name
     (which fails rather than overwrite an earlier backup): a crash never leaves an empty backup."""
-    import errno
     os.makedirs(directory, exist_ok=True)
     base = "vnhost-backup-{}-{}".format(data.get("serial_number") or "unknown", utc_time(stamp=True))
     tmp = os.path.join(directory, ".{}.{}.tmp".format(base, os.getpid()))
@@ -146,20 +139,10 @@ def restore_plan(saved, generation, current47=None):
     if reg44.output(generation) is HsiOutput.ONBOARD:
         reg47 = saved.get(CalculatedMagCal)
         if reg47 is not None and (current47 is None or not same(current47, reg47)):
-            from .frames import fold   # (numpy: only when a fold is needed)
+            from .frames import fold   # (numpy: only when a fold is needed; vnhost restore's help stays light)
             reg23 = fold(reg23, reg47)
             reg44 = reg44.replace(generation, output=HsiOutput.REGISTER_23)
             note = FOLD_NOTE
     plan = [reg23, reg44]
     plan += [v for cls, v in saved.items() if cls.writable and cls not in (MagCompensation, MagCalControl)]
     return plan, note
-
-
-def restore_registers(device, saved, generation=None, journal=None, port=None, command="restore"):
-    """Put a device back as ``saved`` says (or its folded equivalent), writing only what differs,
-    each verified by read-back: a ``writeback.Writeback`` transaction (rolled back should it fail
-    half way, the device's error raised). Returns (the ids written, the fold note or None)."""
-    from . import writeback
-    info = device.info or device.identify()
-    machine = writeback.run(device, writeback.restoring(info, saved, command, port=port), journal, port)
-    return machine.wrote, machine.plan_note

@@ -12,12 +12,8 @@ the phase ``persist`` and the values applied: a run killed after WNV, or between
 WNV, finds its registers holding them and is recognised as finished (and its WNV completed); a run
 killed in its rollback (``rollback``) after WNV has its old values written to flash again.
 
-``recover(device, state_dir)`` completes the unfinished entries of ended runs for the device's
-serial number, newest first (each undoes what its run began): the registers written back with the
-backup's own rules (``writeback.restoring``, register 47 folded into 23 where it cannot be
-written back), and flash with them (WNV) where the run had sent WNV. Entries written on another
-host are left alone, with a warning. ``vnhost`` runs it for every command that opens a device;
-``vnhost recover`` runs it on its own.
+The unfinished entries of ended runs are completed by ``recovery.recover`` (``vnhost`` runs it for
+every command that opens a device; ``vnhost recover`` runs it on its own).
 
 Every WNV vnhost sends is also kept, per serial number, in ``STATE_DIR/flash/<serial>.json``
 (``flash_written``): ``vnhost restore`` of a backup older than vnhost's last WNV on the device puts
@@ -32,7 +28,8 @@ import socket
 import threading
 
 from ..errors import JournalError
-from .backup import atomic_write, decode_registers, encode_registers, fsync_dir, same, utc_time
+from ..files import atomic_json, fsync_dir, state_dir
+from .backup import encode_registers, utc_time
 
 log = logging.getLogger(__name__)
 
@@ -40,16 +37,6 @@ FORMAT = 1
 _RUNS = itertools.count(1)
 _ACTIVE = set()          # paths of the entries of runs under way in this process
 _ACTIVE_LOCK = threading.Lock()
-
-
-def state_dir(explicit=None):
-    """The state directory: ``explicit``, else ``VNHOST_STATE_DIR``, else the XDG default."""
-    if explicit:
-        return explicit
-    if os.environ.get("VNHOST_STATE_DIR"):
-        return os.environ["VNHOST_STATE_DIR"]
-    from ..history import default_state_dir
-    return default_state_dir()
 
 
 def _boot_id():
@@ -100,7 +87,7 @@ class Entry:
 
     def _write(self):
         try:
-            atomic_write(self.path, self.data)
+            atomic_json(self.path, self.data)
         except OSError as exc:
             raise JournalError("cannot write the journal {}: {}".format(self.path, exc.strerror or exc)) from None
 
@@ -214,54 +201,6 @@ def _safe(serial):
     return "".join(c if c.isalnum() or c in "_.-" else "_" for c in text)
 
 
-def describe(entry):
-    d = entry.data
-    ended = "no longer running" if d.get("pid") != os.getpid() else "ended"
-    return "an unfinished `vnhost {}` (process {}, started {}, {})".format(
-        d.get("command"), d.get("pid"), d.get("time"), ended)
-
-
-def finish(device, entry, state=None):
-    """Complete one ended run's entry on ``device``: returns the sentences that say what was done.
-
-    Flash is put back too where the run had sent WNV (or was about to): the old values written
-    back, then WNV; a run killed once verified, between WNV asked for and its end, has its WNV
-    completed instead, since what the device holds is what it verified."""
-    from ..registers import MagCalControl, MagCompensation
-    d = entry.data
-    applied = d.get("applied")
-    info = device.info or device.identify()
-    from . import writeback
-    if d.get("phase") == "persist" and applied:
-        values = decode_registers(applied)
-        if all(same(device.read_register(cls), value) for cls, value in values.items()):
-            if not d.get("persisted"):
-                flash_written(state, info, d.get("command"), d.get("backup"))
-                writeback.run(device, writeback.Writeback(info, (), lambda current: ([], None), "recover",
-                                                          flash=True))
-            entry.clear()
-            return ["{} had verified its calibration{}; the device holds it: recognised as finished".format(
-                describe(entry), " and written it to flash" if d.get("persisted") else
-                " (it may not have written it to flash: WNV sent now, so flash holds it too)")]
-    saved = decode_registers(d.get("registers") or {})
-    if d.get("wnv"):
-        entry.update(phase="rollback")
-        flash_written(state, info, "recover", d.get("backup"))
-    machine = writeback.run(device, writeback.restoring(info, saved, "recover", flash=bool(d.get("wnv"))))
-    done, note = machine.wrote, machine.plan_note
-    lines = ["{} left serial number {} changed: completed its rollback from the journal ({}{})".format(
-        describe(entry), d.get("serial_number"),
-        "registers " + ", ".join(str(r) for r in done) + " written back" if done else "the device already matched",
-        "; backup " + d["backup"] if d.get("backup") else "")]
-    if note and MagCompensation in saved and MagCalControl in saved:
-        lines.append(note)
-    if d.get("wnv"):
-        lines.append("it had sent WNV (flash may have held what it wrote): the old values were written to flash "
-                     "again (WNV), so a reset brings back the device as found")
-    entry.clear()
-    return lines
-
-
 # ---- vnhost's WNVs, per serial number ------------------------------------------------------------
 
 def _flash_path(state, serial):
@@ -274,7 +213,7 @@ def flash_written(state, info, command, backup=None):
     path = _flash_path(state, info.serial_number)
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        atomic_write(path, {"vnhost_flash": FORMAT, "serial_number": info.serial_number, "time": utc_time(),
+        atomic_json(path, {"vnhost_flash": FORMAT, "serial_number": info.serial_number, "time": utc_time(),
                             "command": command, "backup": backup, "host": socket.gethostname()})
     except OSError as exc:
         raise JournalError("cannot record WNV in {}: {}".format(path, exc.strerror or exc)) from None
@@ -298,18 +237,3 @@ def in_process(port):
     return str(port or "").startswith("vnsim:")
 
 
-def recover(device, state=None, port=None):
-    """Complete the unfinished entries of ended runs for this device's serial number.
-
-    ``port`` is what the device was opened as: a new in-process simulator holds nothing an earlier
-    process left, and an entry written for one is dropped, since its device ended with it."""
-    if in_process(port):
-        return []
-    info = device.info or device.identify()
-    lines = []
-    for entry in Journal(state).unfinished(info.serial_number):
-        if port is not None and in_process(entry.data.get("port")):
-            entry.clear()
-            continue
-        lines += finish(device, entry, state)
-    return lines

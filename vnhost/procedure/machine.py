@@ -25,20 +25,13 @@ from ..errors import DeviceError, ProtocolError
 from ..registers import FirmwareVersion, MagCompensation, ModelNumber, SerialNumber
 from .closing import Closing
 from .collection import Coverage
-from .contract import (PHASES, PROGRESS, Done, Failure, Listen, Options, Persist, Prompt, Read, SaveBackup,
-                       Write)
-from .limits import MAX_RESETS, MIN_BINS_HOST, TARGET_PREDICTED_DEG, VERIFY_SECONDS
+from .contract import PROGRESS, Failure, Options, Read, Write
+from .limits import MAX_RESETS
 from .phases import Collecting
 from .report import build as build_report
 from .streams import binary_pausable, stream_rate
 from .transaction import Transaction
 from .vehicle import VehicleRun
-from .validation import implausible
-
-#: The machine and, for those who import them from here as before, the contract, the limits they
-#: show and ``implausible`` (the CLI's check of a solution file).
-__all__ = ["Calibration", "PHASES", "PROGRESS", "Done", "Failure", "Listen", "Options", "Persist", "Prompt", "Read",
-           "SaveBackup", "Write", "MIN_BINS_HOST", "TARGET_PREDICTED_DEG", "VERIFY_SECONDS", "implausible"]
 
 
 class Calibration(Collecting, Closing, Transaction):

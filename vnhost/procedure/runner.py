@@ -18,11 +18,16 @@ uses ``Calibration`` directly (see its docstring) and does these few things itse
 import logging
 import os
 import signal
+import traceback
 
-from ..errors import ConfigError, InternalError, NoResponseError, PortError, VnhostError
-from .backup import default_backup_dir, same, write_backup
-from .machine import Calibration, Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
-from .writeback import restore_backup  # noqa: F401 (vnhost restore's, importable from here as before)
+from ..errors import ConfigError, InternalError, Interrupted, NoResponseError, PortError, VnhostError, interrupted_text
+from ..registers import MagCalControl
+from . import writeback
+from .apply import Apply
+from .backup import OPTIONAL, default_backup_dir, encode_registers, same, write_backup
+from .contract import Done, Listen, Options, Persist, Prompt, Read, SaveBackup, Write
+from .journal import flash_written
+from .machine import Calibration
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +121,6 @@ class Runner:
             self._events()
             if self.signal is not None and not aborted:
                 aborted = True
-                from ..errors import Interrupted, interrupted_text
                 replacement = m.abort(self._now(), "interrupted", interrupted_text(self.signal),
                                       kind=lambda message, s=self.signal: Interrupted(s, message))
                 if replacement is not None:
@@ -164,8 +168,6 @@ class Runner:
                 log.warning("%s", exc)
             return
         if isinstance(action, Persist):
-            from .backup import encode_registers
-            from .journal import flash_written
             flash_written(self.journal.state, m.info, m.command, m.backup_path)
             applied = {type(v): v for v in m.applied_values or ()}
             self.entry.update(phase="persist", wnv=True, applied=encode_registers(applied) or None)
@@ -174,7 +176,6 @@ class Runner:
         if isinstance(action, (Write, Persist)) and self.entry.data.get("phase") != "rollback":
             self.entry.update(phase="rollback")   # no longer "finished" should the device hold what was applied
         if isinstance(action, Persist):
-            from .journal import flash_written
             m = self.machine
             flash_written(self.journal.state, m.info, m.command, m.backup_path)
 
@@ -191,20 +192,17 @@ class Runner:
     def _put_back_after(self, exc):
         """After an unexpected exception: the device put back as the journal would (the registers
         backed up, flash too where WNV was sent), the entry cleared; returns the InternalError."""
-        import traceback
         m = self.machine
         log.debug("%s", "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).rstrip())
         what = "{}: {}".format(type(exc).__name__, exc)
         if not m.written or not m.saved:
             return InternalError("an unexpected error in vnhost ({}); nothing had been written to the device "
                                  "(the traceback is shown with -v)".format(what))
-        from . import writeback
         try:
             if m.wnv_sent and self.journal is not None:
-                from .journal import flash_written
                 flash_written(self.journal.state, m.info, m.command, m.backup_path)
-            writeback.run(self.device, writeback.restoring(m.info, m.saved, m.command, flash=m.wnv_sent,
-                                                           port=self.port))
+            run_transaction(self.device, writeback.restoring(m.info, m.saved, m.command, flash=m.wnv_sent,
+                                                             port=self.port))
         except VnhostError as again:
             where = self.entry.path if self.entry is not None else m.backup_path
             return InternalError("an unexpected error in vnhost ({}), and the device could not be put back ({}): "
@@ -221,7 +219,6 @@ class Runner:
         try:
             self._journal_before(action)
             if isinstance(action, Read):
-                from .backup import OPTIONAL
                 if action.cls in OPTIONAL:   # a register this model may lack: None, not a failure
                     return {"reply": d.read_optional(action.cls)}
                 return {"reply": d.read_register(action.cls)}
@@ -315,7 +312,6 @@ class Runner:
 
     def _reverted(self):
         """A register written in this run no longer reads back what was written."""
-        from ..registers import MagCalControl
         for cls, value in self._written.items():
             if cls is MagCalControl and value.hsi_mode == 2:
                 continue
@@ -364,7 +360,6 @@ def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, jour
     The registers are backed up first (the procedure's backup) and the intent journaled; on any
     failure they are written back with the procedure's rules (``apply.Apply``, a transaction like a
     calibration), and the device's error is raised. Returns (backup path, notes)."""
-    from .apply import Apply
     info = device.info or device.identify()
     runner = Runner(device, backup_dir=backup_dir, port=port, journal=journal,
                     machine=Apply(C, B, info, persist, port))
@@ -373,3 +368,14 @@ def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, jour
     if report["status"] != "passed":
         raise failure.cause if failure.cause is not None else failure.kind(failure.message)
     return report["backup"], report["notes"]
+
+
+def run_transaction(device, machine, journal=None, port=None):
+    """Run ``machine`` (a ``writeback.Writeback``) on ``device``; returns it, its report in ``machine.result``.
+    The device's own error is raised again when it did not pass."""
+    runner = Runner(device, port=port, journal=journal, machine=machine)
+    machine.result = runner.run()
+    failure = machine.failure
+    if machine.result["status"] != "passed":
+        raise failure.cause if failure.cause is not None else failure.kind(failure.message)
+    return machine

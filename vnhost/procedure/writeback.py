@@ -1,6 +1,6 @@
 """Register values written as a ``transaction.Transaction``: ``vnhost register write``, ``vnhost
-restore`` (``restore_backup``), the journal's recovery, record's writes and the put-back after a
-bug, stepped by ``runner.Runner``.
+restore`` and the journal's recovery (``recovery``), record's writes and the put-back after a bug,
+stepped by ``runner.Runner`` (``runner.run_transaction``).
 
 One home for backup -> write -> roll back, as for a calibration: read what will be touched (the
 state to return to, journaled by the runner before the first write), write what differs (each
@@ -14,6 +14,7 @@ command, which leaves the device as found (or the journal to the next command).
 from ..registers import CalculatedMagCal
 from .backup import restore_plan, same
 from .contract import Persist, Read, Write
+from .report import not_passed
 from .transaction import Transaction
 
 
@@ -61,7 +62,6 @@ class Writeback(Transaction):
         return self._run([Persist()], self._persisted, now)
 
     def report(self):
-        from .report import not_passed
         passed = self.passed()
         state, reason, message = ("passed", None, "written") if passed else not_passed(self)
         return {"status": state, "reason": reason, "message": message, "written": list(self.wrote),
@@ -77,60 +77,3 @@ def restoring(info, saved, command, flash=False, port=None, intent=()):
     def plan(current):
         return restore_plan(saved, info.generation, current.get(CalculatedMagCal))
     return Writeback(info, reads, plan, command, flash, intent, port=port)
-
-
-def run(device, machine, journal=None, port=None):
-    """Run ``machine`` (a Writeback) on ``device``; returns it, its report in ``machine.result``.
-    The device's own error is raised again when it did not pass."""
-    from .runner import Runner
-    runner = Runner(device, port=port, journal=journal, machine=machine)
-    machine.result = runner.run()
-    failure = machine.failure
-    if machine.result["status"] != "passed":
-        raise failure.cause if failure.cause is not None else failure.kind(failure.message)
-    return machine
-
-
-def restore_backup(device, path, force=False, journal=None, port=None, flash=None):
-    """Write a backup file's registers back (or their folded equivalent). Idempotent: registers that
-    already hold the backed-up value are left alone. Flash is written too (WNV) where vnhost wrote
-    it since the backup was taken (the journal's record of its WNVs, ``journal.flash_changed_since``),
-    or with ``flash`` True; never with ``flash`` False. Returns a list of what was done."""
-    from ..errors import ConfigError
-    from ..registers import MagCalControl
-    from .backup import read_backup
-    from .journal import flash_changed_since
-    saved, data = read_backup(path)
-    info = device.info or device.identify()
-    if data.get("serial_number") not in (None, info.serial_number) and not force:
-        raise ConfigError("{} is a backup of serial number {}, this device is {} (--force to restore anyway)"
-                          .format(path, data.get("serial_number"), info.serial_number))
-    since = flash_changed_since(journal.state, info.serial_number, data.get("time")) if journal is not None else None
-    wnv = bool(since) if flash is None else flash
-    machine = run(device, restoring(info, saved, "restore", flash=wnv, port=port,
-                                    intent=["write back the registers of " + path]), journal, port)
-    done, note = machine.wrote, machine.plan_note
-    folded = None
-    if note:
-        folded = ("the backup's output used the on-board solution (register 44 HSIOutput {}), and register 47, "
-                  "read-only, no longer holds the backed-up one: so the device holds it folded into register 23, "
-                  "with HSIOutput 1 (register 23 only), which gives the same output".format(
-                      saved[MagCalControl].hsi_output))
-    if wnv:
-        flash_line = ("flash written too (WNV): {}; a reset now brings back the backup's values".format(
-            "vnhost had written flash at {} (`vnhost {}`), after the backup was taken ({})".format(
-                since.get("time"), since.get("command"), data.get("time")) if since else "as asked (--flash)"))
-    elif journal is None and flash is None:
-        flash_line = None   # no state directory: nothing known of vnhost's WNVs, nothing said
-    else:
-        flash_line = ("flash not written: {}".format(
-            "as asked (--no-flash)" if flash is False else
-            "vnhost has not written flash on serial number {} since the backup was taken ({}) (--flash writes it "
-            "all the same)".format(info.serial_number, data.get("time"))))
-    tail = [flash_line] if flash_line else []
-    if not done:
-        if folded:
-            return ["the device's output already matches the backup's, in folded form (nothing written): "
-                    + folded] + tail
-        return ["the device already matches the backup (no register written)"] + tail
-    return ([folded] if folded else []) + ["register {} restored".format(r) for r in done] + tail

@@ -25,13 +25,12 @@ from .binary_output import FACTORY as BINARY_FACTORY, BinaryOutputs
 from .commands import INPUT_BUFFER, PORT2, Commands
 from .estimator import TICK, OnboardEstimator
 from .faults import Faults, schedule
-from .motion import make_motion
 from .options import AUTO_START_SECONDS, from_mapping
 from .profiles import PROFILES
 from .tables import ASYNC_TYPES, CHECKSUM_CRC16, E_OVERFLOW, HSI_MODE, HSI_OUTPUT, IDENTITY12, firmware_generation
 from .truth import Truth
 from . import world as _world
-from .vehicles import vehicle_variants
+from .vehicles import make_motion, vehicle_variants
 from .world import World, draw_hard_iron, draw_soft_iron
 
 REBOOT_SECONDS = 1.5

@@ -210,20 +210,6 @@ class FromFile(Motion):
         return matrix_from_quaternion((1 - f) * self.quats[i - 1] + f * self.quats[i])
 
 
-def make_motion(name, start=None, **variants):
-    """A motion by name (``tumble``, ..., ``file:PATH``); ``start`` None means at the estimator reset;
-    ``variants``: ``turn_rate``, ``hand_accel``, ``pauses``, ``seed``, ``lever_arm``, ``peak_rate``
-    (see the module docstring)."""
-    from .vehicles import VEHICLES
-    classes = dict({"tumble": Tumble, "axes": Axes, "planar": Planar, "hemisphere": Hemisphere, "still": Still},
-                   **VEHICLES)
-    if name.startswith("file:"):
-        return FromFile(name[5:], start, **variants)
-    if name not in classes:
-        raise ConfigError("unknown motion {!r} (known: {}, file:PATH)".format(name, ", ".join(NAMES)))
-    return classes[name](start, **variants)
-
-
 def write_motion_file(path, motion, seconds, rate=20.0):
     """Record a motion as a ``file:`` script (used by tests and to hand-edit a trajectory)."""
     with open(path, "w") as f:

@@ -37,16 +37,6 @@ def _attitudes():
     return _ATTITUDES[0]
 
 
-def heading_errors(raw, tilts, yaws, C, B):
-    """(compensated field, heading errors in degrees) of m_out = C (m_raw - B) for noise-free ``raw``
-    readings at attitudes with the true ``tilts`` and ``yaws``, by ``geometry.headings`` (kept for
-    ``envelope_truth``, whose attitudes are an envelope's grid; the whole sphere's truth is
-    ``azimuth_errors``)."""
-    from ..geometry import headings
-    out = (np.asarray(raw, float) - np.asarray(B, float)) @ np.asarray(C, float).T
-    return out, np.degrees(np.angle(np.exp(1j * (headings(out, tilts) - yaws))))
-
-
 def azimuth_errors(out, rotations):
     """Heading errors (degrees) of compensated readings ``out`` (N x 3, body frame) at the true
     attitudes ``rotations``: levelled with the true roll and pitch, the field's horizontal part

@@ -25,6 +25,9 @@ sensor's swing about the roll centre below it (``LEVER``) reaches the accelerome
 - ``car``: roll and pitch within +-5 deg (road slopes, bumps), 3 m/s, 12 deg/s, both ways;
 - ``ship``: roll within +-5 deg at 12 s, pitch within +-2 deg, 6 m/s, 0.5 deg/s, one way (right);
 - ``parked``: a fixed attitude, a little off level.
+
+``make_motion`` makes any motion by name, a person's (``motion``) or a vehicle's: it lives here, the
+module that knows both.
 """
 
 import math
@@ -32,7 +35,8 @@ import math
 import numpy as np
 
 from ..geometry import matrix_from_ypr
-from .motion import RAMP_SECONDS, Motion
+from ..errors import ConfigError
+from .motion import NAMES, RAMP_SECONDS, Axes, FromFile, Hemisphere, Motion, Planar, Still, Tumble
 
 TWO_PI = 2.0 * math.pi
 LEVER_M = 0.5                 # the boat's sensor this far above its roll centre (metres)
@@ -167,3 +171,16 @@ def vehicle_variants(options):
     if options.get("motion") not in VEHICLES:
         return {}
     return {"turns": options.get("turns"), "speed_mps": options.get("speed_mps")}
+
+
+def make_motion(name, start=None, **variants):
+    """A motion by name (``tumble``, ..., ``file:PATH``); ``start`` None means at the estimator reset;
+    ``variants``: ``turn_rate``, ``hand_accel``, ``pauses``, ``seed``, ``lever_arm``, ``peak_rate``
+    (see the module docstring)."""
+    classes = dict({"tumble": Tumble, "axes": Axes, "planar": Planar, "hemisphere": Hemisphere, "still": Still},
+                   **VEHICLES)
+    if name.startswith("file:"):
+        return FromFile(name[5:], start, **variants)
+    if name not in classes:
+        raise ConfigError("unknown motion {!r} (known: {}, file:PATH)".format(name, ", ".join(NAMES)))
+    return classes[name](start, **variants)

@@ -41,7 +41,8 @@ from .fit import DEFAULT_DIP_DEG, MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma
 from . import envelope_model as model
 from .data import Samples
 from .stillness import accel_down, turn_rate
-from .vertical import GYRO_SCALE_TOLERANCE, vertical as find_vertical
+from .stillness import GYRO_SCALE_TOLERANCE
+from .vertical import vertical as find_vertical
 
 #: the parameters of ``fit.heading_sigma_deg`` the prediction is expressed in (the fit's own: ``envelope_model``)
 HEADING_PARAMETERS = ("B_x", "B_y", "B_z", "C_xx", "C_yy", "C_zz", "C_xy", "C_xz", "C_yz", "rot_x", "rot_y", "rot_z")
