@@ -36,7 +36,7 @@ class FakeVN100:
     def __init__(self, pad_ids=True, number="fixed", hex_errors=False, line_end=b"\r\n", crc=False,
                  async_before_reply=False, binary_noise=False, garbage=False, silent=False,
                  error_code=None, drop_first=0, late_replies=False, firmware="2.1.0.0"):
-        self.vn_clock = FakeClock()
+        self.clock = FakeClock()
         self.timeout = 0.02
         self.baudrate = 115200
         self.is_open = True
@@ -129,7 +129,7 @@ class FakeVN100:
 
     def read(self, size=1):
         if not self._out:
-            self.vn_clock.sleep(self.timeout)
+            self.clock.sleep(self.timeout)
             return b""
         chunk, self._out = self._out[:size], self._out[size:]
         return chunk

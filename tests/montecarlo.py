@@ -88,6 +88,7 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
     from vnhost.device import Device
     from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import Runner
+    from vnhost.port import Transport
     from vnhost.urlhandler.protocol_vnsim import Serial
     from vnhost.sim.clock import VirtualClock
     opts = dict(calibrate_options or {})
@@ -98,7 +99,7 @@ def calibrate_once(options=None, engine=None, truth=None, calibrate_options=None
             sim = device.serial.sim
             truth = (lambda C, B: sim.truth.errors(C, B)) if truth is None else truth
         else:
-            device = Device(Serial.for_engine(engine, VirtualClock()))
+            device = Device(Transport(Serial.for_engine(engine, VirtualClock())))
             device.connect()
         with device:
             runner = Runner(device, Options(**opts), backups)

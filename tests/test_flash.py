@@ -14,6 +14,7 @@ from independent.vn100 import IndependentVN100
 
 from vnhost.device import LONG_TIMEOUT, Device
 from vnhost.errors import NoResponseError
+from vnhost.port import Transport
 from vnhost.procedure.journal import Journal
 from vnhost.procedure.contract import Options
 from vnhost.procedure.recovery import recover, restore_backup
@@ -153,7 +154,7 @@ def test_a_journal_that_cannot_record_wnv_stops_it_before_it_is_sent(tmp_path):
 
 def _independent(seed=2):
     engine = IndependentVN100({"seed": seed})
-    device = Device(Serial.for_engine(engine, VirtualClock()))
+    device = Device(Transport(Serial.for_engine(engine, VirtualClock())))
     device.connect()
     return device, engine
 

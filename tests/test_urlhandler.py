@@ -53,14 +53,14 @@ def test_read_until_stops_at_the_terminator_or_the_size():
 
 def test_timeouts_pass_in_simulated_time():
     with open_sim("&silent_at=0.5", timeout=2.0) as port:
-        port.vn_clock.sleep(1.0)
+        port.clock.sleep(1.0)
         port.reset_input_buffer()
-        start = port.vn_clock.now()
+        start = port.clock.now()
         assert port.read(100) == b""
-        assert port.vn_clock.now() - start == pytest.approx(2.0, abs=0.05)
-        start = port.vn_clock.now()
+        assert port.clock.now() - start == pytest.approx(2.0, abs=0.05)
+        start = port.clock.now()
         assert port.read_until(b"\n") == b"" and port.readline() == b""
-        assert port.vn_clock.now() - start == pytest.approx(4.0, abs=0.1)
+        assert port.clock.now() - start == pytest.approx(4.0, abs=0.1)
         port.timeout = 0
         assert port.read(10) == b""
         port.timeout = None
@@ -89,7 +89,7 @@ def test_a_closed_port_raises_serial_exception(operation):
 def test_a_pulled_cable_raises_serial_exception_until_it_is_back():
     port = open_sim("&replug_at=1&replug_seconds=2")
     port.read(10)
-    port.vn_clock.sleep(1.5)
+    port.clock.sleep(1.5)
     with pytest.raises(serial.SerialException) as info:
         port.read(1)
     assert info.value.errno == errno.EIO
@@ -97,7 +97,7 @@ def test_a_pulled_cable_raises_serial_exception_until_it_is_back():
     with pytest.raises(serial.SerialException) as info:
         port.open()
     assert info.value.errno == errno.ENOENT
-    port.vn_clock.sleep(2.0)
+    port.clock.sleep(2.0)
     port.open()
     assert port.readline().startswith(b"$VN")
     port.close()
@@ -121,3 +121,29 @@ def test_for_engine_puts_any_engine_behind_an_open_port():
     assert isinstance(port, serial.SerialBase) and port.is_open and port.sim is engine
     port.timeout = 1.0
     assert port.readline().startswith(b"$VNYMR")
+
+
+@pytest.mark.parametrize("query", ["?colour=blue", "?speed=fast", "host?profile=fw2", "?motion=file:/nonexistent"])
+def test_a_malformed_url_raises_serial_exception_as_pyserials_handlers_do(query):
+    with pytest.raises(serial.SerialException, match=r'^expected a string in the form "vnsim://'):
+        serial.serial_for_url("vnsim://" + query)
+
+
+def test_the_transport_maps_a_malformed_url_to_a_config_error_and_runs_on_the_backends_clock():
+    from vnhost.errors import ConfigError
+    from vnhost.port import Transport, WallClock
+    with pytest.raises(ConfigError, match="unknown simulator option 'colour'"):
+        Transport.open("vnsim://?colour=blue")
+    transport = Transport.open("vnsim://?speed=max")
+    try:
+        assert transport.clock is transport.serial.clock and transport.clock.virtual
+        assert transport.name == "vnsim://?speed=max" and transport.baudrate == 115200
+        transport.serial.reset_input_buffer()
+        start = transport.clock.now()
+        reads = [transport.read(wait=True) for _ in range(3)]  # each waits up to POLL, in simulated time
+        assert any(reads) and transport.clock.now() - start >= 0.02
+    finally:
+        transport.close()
+    with pytest.raises(PortError):
+        transport.read(wait=False)
+    assert isinstance(Transport(serial.serial_for_url("loop://")).clock, WallClock)

@@ -5,12 +5,13 @@ import pytest
 from fakes import FakeVN100
 from vnhost.device import Device
 from vnhost.errors import DeviceError, NoResponseError, ProtocolError
+from vnhost.port import Transport
 from vnhost.registers import MagCalControl, MagCompensation, ModelNumber
 
 
 def connect(**variant):
     fake = FakeVN100(**variant)
-    device = Device(fake)
+    device = Device(Transport(fake, clock=fake.clock))
     device.connect()
     return device, fake
 
@@ -75,13 +76,13 @@ def test_a_late_reply_is_not_taken_for_the_next_request():
 def test_silent_device_is_no_response():
     fake = FakeVN100(silent=True)
     with pytest.raises(NoResponseError):
-        Device(fake).connect()
+        Device(Transport(fake, clock=fake.clock)).connect()
 
 
 def test_garbage_device_is_a_protocol_error():
     fake = FakeVN100(garbage=True)
     with pytest.raises(ProtocolError) as info:
-        Device(fake).connect()
+        Device(Transport(fake, clock=fake.clock)).connect()
     assert "parses" in str(info.value)
 
 
@@ -92,6 +93,6 @@ def test_baud_detection_finds_the_rate_that_answers():
                 return super()._command(text)
             self._out += b"\xf0\x0f\x81garble\r\n"
     fake = WrongBaud()
-    device = Device(fake)
+    device = Device(Transport(fake, clock=fake.clock))
     device.connect()
     assert fake.baudrate == 57600

@@ -10,7 +10,8 @@ The device's contract (pure)
     matcher             which reply answers which request; the inbox of packets and async messages
     errors              the exception family, one root (``VnhostError``)
 The port and the client
-    port                opening a port by path or URL, its lock and PID file (the only pyserial importer)
+    port                the transport: a port by path or URL, its serial, lock, PID file and clock (the
+                        only pyserial importer)
     device              the client: ``Device``, register reads and writes, commands, async messages
     urlhandler/         ``vnsim://`` for pyserial: the simulator as a ``serial.SerialBase``
 The solver (numpy, pure)

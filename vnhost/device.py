@@ -1,20 +1,20 @@
 """The client of the VN-100: ``Device``, its register reads and writes and its commands.
 
 ``Device.open(port)`` takes what the user names with ``--port``: a device path (locked exclusively)
-or any pyserial URL (``socket://``, ``rfc2217://``, the simulator's ``vnsim://``); ``vnhost.port``
-opens it. Each request has a deadline per attempt and a bounded number of retransmits; which packet
-answers it is ``vnhost.matcher``'s rule. ``$VNERR`` becomes ``DeviceError`` carrying the code,
-a failing serial ``PortError``. Asynchronous lines go to a bounded queue that counts what it had to
-drop. Writes are verified against the device's reply and a read-back, within the precision the
-device prints. This module does not import pyserial: a serial raises ``OSError``s
-(``serial.SerialException`` is one).
+or any pyserial URL (``socket://``, ``rfc2217://``, the simulator's ``vnsim://``); a
+``port.Transport`` opens it and owns the serial, the locks and the clock. Each request has a
+deadline per attempt and a bounded number of retransmits; which packet answers it is
+``vnhost.matcher``'s rule. ``$VNERR`` becomes ``DeviceError`` carrying the code,
+a failing port ``PortError`` (the transport's). Asynchronous lines go to a bounded queue that
+counts what it had to drop. Writes are verified against the device's reply and a read-back, within
+the precision the device prints. This module does not import pyserial.
 """
 
 import logging
 
-from .errors import ConfigError, DeviceError, NoResponseError, PortError, ProtocolError, WriteVerifyError
+from .errors import ConfigError, DeviceError, NoResponseError, ProtocolError, WriteVerifyError
 from .matcher import ASYNC, FAILED, MAYBE_LATE, NOTICE, OTHER, RESEND, Inbox, Matcher, request_key
-from .port import POLL, WallClock, open_serial, release, reopen as reopen_serial
+from .port import Transport
 from .protocol import CHECKSUM_16, CHECKSUM_8, field_resolution, frame
 from .registers import (CommunicationProtocolControl, DeviceInfo, FirmwareVersion, HardwareRevision,
                         MagCalControl, ModelNumber, SerialBaudRate, SerialNumber, firmware_generation,
@@ -36,16 +36,15 @@ LONG_TIMEOUT = 2.5
 
 
 class Device:
-    """A VN-100 on an open ``serial`` (pyserial-like). Use ``Device.open(port)`` to make one.
+    """A VN-100 on an open ``transport`` (``port.Transport``). Use ``Device.open(port)`` to make one.
 
-    ``port`` is what it was opened as (None when made from a serial), ``serial`` the open serial.
+    ``port`` is what it was opened as (None when made from a serial), ``serial`` the transport's
+    open serial, ``clock`` the transport's.
     """
 
-    def __init__(self, serial, clock=None, attempt_timeout=ATTEMPT_TIMEOUT, retries=RETRIES,
-                 async_queue=1024):
-        self.serial = serial
-        self.port = None
-        self.clock = clock or getattr(serial, "vn_clock", None) or WallClock()
+    def __init__(self, transport, attempt_timeout=ATTEMPT_TIMEOUT, retries=RETRIES, async_queue=1024):
+        self.transport = transport
+        self.clock = transport.clock
         self.attempt_timeout = attempt_timeout
         self.retries = retries
         self.checksum = CHECKSUM_8
@@ -53,7 +52,14 @@ class Device:
         self.info = None
         self.inbox = Inbox(async_queue)
         self.matcher = Matcher()
-        serial.timeout = POLL
+
+    @property
+    def port(self):
+        return self.transport.name
+
+    @property
+    def serial(self):
+        return self.transport.serial
 
     @property
     def async_messages(self):
@@ -75,8 +81,7 @@ class Device:
     @classmethod
     def open(cls, port, baud=None, lock=True, connect=True, **kwargs):
         """Open ``port`` and, with ``connect``, find the baud rate and identify the device."""
-        device = cls(open_serial(port, baud or 115200, lock), **kwargs)
-        device.port = port
+        device = cls(Transport.open(port, baud or 115200, lock), **kwargs)
         try:
             if connect:
                 device.connect(baud)
@@ -86,19 +91,16 @@ class Device:
         return device
 
     def close(self):
-        try:
-            release(self.serial)
-        except OSError:
-            pass
+        self.transport.close()
 
     def reopen(self, port=None):
-        """Close the serial and open the same port again (a re-plugged cable), find the baud rate and
-        identify the device. Raises NoDeviceError while it is not back."""
-        reopen_serial(self.serial, port or self.port)
+        """Close the port and open it again (a re-plugged cable: ``port``, or what it was opened as),
+        find the baud rate and identify the device. Raises NoDeviceError while it is not back."""
+        self.transport.reopen(port)
         self.inbox.clear()
         self.matcher.clear()
         self.checksum = CHECKSUM_8
-        return self.connect(getattr(self.serial, "baudrate", None))
+        return self.connect(self.transport.baudrate)
 
     def __enter__(self):
         return self
@@ -113,7 +115,7 @@ class Device:
 
     def detect_baud(self, baud=None):
         """Try ``baud`` (or the serial's rate), then each rate of DETECT_ORDER; return the one that answers."""
-        first = baud or getattr(self.serial, "baudrate", 115200)
+        first = baud or self.transport.baudrate or 115200
         rates = [first] + [b for b in DETECT_ORDER if b != first]
         garbled = False
         for i, rate in enumerate(rates):
@@ -162,10 +164,7 @@ class Device:
             raise
 
     def _set_baud(self, rate):
-        try:
-            self.serial.baudrate = rate
-        except (ValueError, OSError) as exc:
-            raise PortError("cannot set {} baud on the port: {}".format(rate, exc)) from None
+        self.transport.baudrate = rate
         self.inbox.restart()
 
     # ---- requests ------------------------------------------------------------------------------
@@ -183,7 +182,7 @@ class Device:
         malformed_before = self.malformed
         heard = False
         for _ in range(retries + 1):
-            self._write(request)
+            self.transport.write(request)
             sent += 1
             log.debug("-> %s", describe)
             deadline = self.clock.now() + timeout
@@ -228,22 +227,6 @@ class Device:
 
     # ---- reading the stream --------------------------------------------------------------------
 
-    def _write(self, data):
-        try:
-            self.serial.write(data)
-        except OSError as exc:
-            raise PortError("cannot write to the port: {}".format(exc)) from None
-
-    def _read(self, wait):
-        """What has arrived; with ``wait``, at least one byte or the serial's timeout."""
-        try:
-            waiting = self.serial.in_waiting
-            if waiting or wait:
-                return self.serial.read(waiting or 1)
-            return b""
-        except OSError as exc:
-            raise PortError("cannot read from the port (device lost?): {}".format(exc)) from None
-
     def _next_packet(self, deadline):
         """The next parsed packet, or None when ``deadline`` passes first."""
         while True:
@@ -252,11 +235,11 @@ class Device:
                 return packet
             if self.clock.now() >= deadline:
                 return None
-            self.inbox.feed(self._read(wait=True), self.clock.now())
+            self.inbox.feed(self.transport.read(wait=True), self.clock.now())
 
     def poll(self):
         """Take in what has arrived, without waiting; queue asynchronous lines. Returns their count."""
-        self.inbox.feed(self._read(wait=False), self.clock.now())
+        self.inbox.feed(self.transport.read(wait=False), self.clock.now())
         self.inbox.drain(self.clock.now())
         return len(self.async_messages)
 
@@ -269,7 +252,7 @@ class Device:
                 return self.async_messages.popleft()
             if self.clock.now() >= deadline:
                 return None
-            self.inbox.feed(self._read(wait=True), self.clock.now())
+            self.inbox.feed(self.transport.read(wait=True), self.clock.now())
 
     # ---- registers -----------------------------------------------------------------------------
 

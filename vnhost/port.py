@@ -1,20 +1,28 @@
-"""Opening a port: the one module of vnhost that imports pyserial (beside the ``vnsim://`` handler).
+"""The transport: the one module of vnhost that imports pyserial (beside the ``vnsim://`` handler).
 
 A *port* is what the user names with ``--port``: a device path, or any pyserial URL (``socket://``,
-``rfc2217://``, the simulator's ``vnsim://``). Opened, it is a *serial*, a pyserial object. A device
-path is locked twice: with a UUCP lock file, as minicom, screen and other serial tools on Linux
-do (``LCK..ttyUSB0`` in ``/run/lock`` or ``/var/lock``, or ``VNHOST_LOCK_DIR``: the holder's PID as
-ten ASCII characters right-aligned and a newline), honoured when another live process holds one
-(PortBusyError naming its PID), removed when its process is gone, taken for the time the port is
-open; and exclusively with flock (released by the kernel when the process ends), whose holder's
-PID and command are kept in a small file so that a second vnhost can say who has the port.
-pyserial's failures become the vnhost exception family here; a serial raises
-``serial.SerialException``, an ``OSError``, which the client turns into ``PortError``.
+``rfc2217://``, the simulator's ``vnsim://``). ``Transport.open(port)`` opens it and owns what that
+takes: the *serial* (the pyserial object of whichever backend the URL names), the locks, the PID
+file and the clock every deadline of the client is measured on. A device path is locked twice: with
+a UUCP lock file, as minicom, screen and other serial tools on Linux do (``LCK..ttyUSB0`` in
+``/run/lock`` or ``/var/lock``, or ``VNHOST_LOCK_DIR``: the holder's PID as ten ASCII characters
+right-aligned and a newline), honoured when another live process holds one (PortBusyError naming
+its PID), removed when its process is gone, taken for the time the port is open; and exclusively
+with flock (released by the kernel when the process ends), whose holder's PID and command are kept
+in a small file so that a second vnhost can say who has the port.
+
+One abstraction, backends behind it (as python-can's ``BusABC``): every pyserial URL handler is a
+backend; one that keeps its own time, as the simulator does (reads whose timeouts pass in
+simulated seconds), subclasses ``ClockedSerial`` and the transport runs on its ``clock``; every
+other runs on the wall clock. pyserial's failures become the vnhost exception family here, opening
+(a malformed URL, in pyserial's words "expected a string in the form ...", is a ConfigError, 78; a
+port that is not there NoDeviceError; one held PortBusyError) and after (PortError).
 """
 
 import errno
 import logging
 import os
+import stat
 import sys
 import time
 
@@ -33,7 +41,7 @@ POLL = 0.02
 
 
 class WallClock:
-    """Monotonic wall time: the clock of a real port (``vnsim://`` brings its own, ``vn_clock``)."""
+    """Monotonic wall time: the clock of a real port (a ``ClockedSerial`` brings its own)."""
 
     virtual = False
     speed = 1.0
@@ -46,6 +54,14 @@ class WallClock:
     def sleep(seconds):
         if seconds > 0:
             time.sleep(seconds)
+
+
+class ClockedSerial(pyserial.SerialBase):
+    """The backend hook of a serial that keeps its own time (``vnsim://``): ``clock`` (``now()``,
+    ``sleep(seconds)``, ``virtual``) is what its reads' timeouts pass in, so the transport, and the
+    client's deadlines with it, run on it."""
+
+    clock = None
 
 
 def is_path(port):
@@ -71,39 +87,33 @@ def holder(port):
     return "process {} ({})".format(pid, command or "?")
 
 
-def claim(serial, port):
-    """Write our PID beside the lock on ``port``; ``release`` removes it."""
+def claim(port):
+    """Write our PID beside the lock on ``port``; returns the PID file (None where it cannot be
+    written), which ``unclaim`` removes."""
     path = pid_file(port)
     try:
         with open(path, "w") as f:
             f.write("{} {}\n".format(os.getpid(), " ".join(os.path.basename(a) if i == 0 else a
                                                            for i, a in enumerate(sys.argv))))
-        serial.vnhost_pid_file = path
+        return path
     except OSError:
-        pass
+        return None
 
 
-def release(serial):
-    """Close a serial opened by ``open_serial`` and drop its PID file."""
-    path = getattr(serial, "vnhost_pid_file", None)
-    try:
-        serial.close()
-    finally:
-        uucp_unlock(getattr(serial, "vnhost_lock_file", None))
-        serial.vnhost_lock_file = None
-        if path:
-            try:
-                with open(path) as f:
-                    mine = f.read().split(" ")[0] == str(os.getpid())
-                if mine:
-                    os.unlink(path)
-            except OSError:
-                pass
+def unclaim(path):
+    """Remove a PID file written by ``claim`` if it still names this process."""
+    if path:
+        try:
+            with open(path) as f:
+                mine = f.read().split(" ")[0] == str(os.getpid())
+            if mine:
+                os.unlink(path)
+        except OSError:
+            pass
 
 
 def _check_path(port):
     """A device path that names a serial device, or NoDeviceError saying what it names and what to do."""
-    import stat
     if not port.strip():
         raise NoDeviceError("no port named: give the serial device, e.g. /dev/serial/by-id/usb-... ({})".format(
             BY_ID_HINT))
@@ -246,37 +256,14 @@ def uucp_unlock(path):
             pass
 
 
-def open_serial(port, baud=115200, lock=True):
-    """Open ``port`` (a path or URL) at ``baud``; returns the serial. Failures are vnhost errors."""
-    path = is_path(port)
-    if path:
-        _check_path(port)
-    kwargs = {"baudrate": baud, "timeout": POLL}
-    if path and lock:
-        kwargs["exclusive"] = True
-    lock_file = uucp_lock(port) if path and lock else None
-    try:
-        serial = pyserial.serial_for_url(port, **kwargs)
-        if path and lock:
-            claim(serial, port)
-            serial.vnhost_lock_file = lock_file
-        return serial
-    except ValueError as exc:
-        uucp_unlock(lock_file)
-        raise ConfigError("cannot open {}: {}".format(port, exc)) from None
-    except pyserial.SerialException as exc:
-        uucp_unlock(lock_file)
-        raise _open_error(port, exc) from None
-    except OSError as exc:
-        uucp_unlock(lock_file)
-        raise PortError("cannot open {}: {}".format(port, exc)) from None
-    except BaseException:
-        uucp_unlock(lock_file)
-        raise
+#: How pyserial's URL handlers (and ``vnsim://``) begin the message of a malformed URL.
+URL_FORM = "expected a string in the form"
 
 
 def _open_error(port, exc):
     text = str(exc)
+    if text.startswith(URL_FORM):
+        return ConfigError("cannot open {}: {}".format(port, text))
     said = "could not open port {}: ".format(port)
     if text.lower().startswith(said.lower()):  # pyserial's own prefix: the port is named once
         text = text[len(said):]
@@ -290,22 +277,100 @@ def _open_error(port, exc):
     return PortError("cannot open {}: {}".format(port, text))
 
 
-def reopen(serial, port=None):
-    """Close ``serial`` and open it again (a re-plugged cable: a USB adapter that re-enumerated comes
-    back under its /dev/serial/by-id name), claiming ``port``'s lock again. NoDeviceError while the
-    device is not back."""
-    try:
-        release(serial)
-    except OSError:
-        pass
-    locked = bool(port and is_path(port) and getattr(serial, "exclusive", False))
-    lock_file = uucp_lock(port) if locked else None
-    try:
-        serial.open()
-    except OSError as exc:
-        uucp_unlock(lock_file)
-        raise NoDeviceError("the port did not come back: {}".format(exc)) from None
-    if locked:
-        claim(serial, port)
-        serial.vnhost_lock_file = lock_file
-    serial.timeout = POLL
+class Transport:
+    """One open port: ``serial`` (the backend's pyserial object), ``name`` (what it was opened as; None
+    when made from a serial), ``clock``, and on a device path its locks and PID file. Reads and writes
+    go through it; a backend's failure is PortError."""
+
+    def __init__(self, serial, name=None, clock=None):
+        self.serial = serial
+        self.name = name
+        self.clock = clock or (serial.clock if isinstance(serial, ClockedSerial) else WallClock())
+        self._lock_file = self._pid_file = None
+        serial.timeout = POLL
+
+    @classmethod
+    def open(cls, name, baud=115200, lock=True):
+        """Open ``name`` (a path or URL) at ``baud``, locked where it is a device path and ``lock``.
+        Failures are vnhost errors."""
+        path = is_path(name)
+        if path:
+            _check_path(name)
+        kwargs = {"baudrate": baud, "timeout": POLL}
+        locked = path and lock
+        if locked:
+            kwargs["exclusive"] = True
+        lock_file = uucp_lock(name) if locked else None
+        try:
+            serial = pyserial.serial_for_url(name, **kwargs)
+        except ValueError as exc:
+            uucp_unlock(lock_file)
+            raise ConfigError("cannot open {}: {}".format(name, exc)) from None
+        except pyserial.SerialException as exc:
+            uucp_unlock(lock_file)
+            raise _open_error(name, exc) from None
+        except OSError as exc:
+            uucp_unlock(lock_file)
+            raise PortError("cannot open {}: {}".format(name, exc)) from None
+        except BaseException:
+            uucp_unlock(lock_file)
+            raise
+        transport = cls(serial, name)
+        if locked:
+            transport._lock_file, transport._pid_file = lock_file, claim(name)
+        return transport
+
+    def close(self):
+        """Close the serial; drop the lock file and the PID file. Never raises for the port's sake."""
+        try:
+            self.serial.close()
+        except OSError:
+            pass
+        finally:
+            uucp_unlock(self._lock_file)
+            unclaim(self._pid_file)
+            self._lock_file = self._pid_file = None
+
+    def reopen(self, name=None):
+        """Close the serial and open it again (a re-plugged cable: a USB adapter that re-enumerated comes
+        back under its /dev/serial/by-id name), taking ``name``'s lock again. NoDeviceError while the
+        device is not back."""
+        name = name or self.name
+        locked = bool(name and is_path(name) and getattr(self.serial, "exclusive", False))
+        self.close()
+        lock_file = uucp_lock(name) if locked else None
+        try:
+            self.serial.open()
+        except OSError as exc:
+            uucp_unlock(lock_file)
+            raise NoDeviceError("the port did not come back: {}".format(exc)) from None
+        if locked:
+            self._lock_file, self._pid_file = lock_file, claim(name)
+        self.serial.timeout = POLL
+
+    @property
+    def baudrate(self):
+        return getattr(self.serial, "baudrate", None)
+
+    @baudrate.setter
+    def baudrate(self, rate):
+        try:
+            self.serial.baudrate = rate
+        except (ValueError, OSError) as exc:
+            raise PortError("cannot set {} baud on the port: {}".format(rate, exc)) from None
+
+    def write(self, data):
+        try:
+            self.serial.write(data)
+        except OSError as exc:
+            raise PortError("cannot write to the port: {}".format(exc)) from None
+
+    def read(self, wait):
+        """What has arrived; with ``wait``, at least one byte or the serial's timeout (POLL)."""
+        try:
+            waiting = self.serial.in_waiting
+            if waiting or wait:
+                return self.serial.read(waiting or 1)
+            return b""
+        except OSError as exc:
+            raise PortError("cannot read from the port (device lost?): {}".format(exc)) from None

@@ -3,16 +3,18 @@
 pyserial finds this module through ``serial.protocol_handler_packages`` (``vnhost.port`` registers
 the package), so ``serial.serial_for_url("vnsim://")`` returns a ``Serial`` from here: a
 ``serial.SerialBase`` like pyserial's own ``loop://``, with ``read``, ``write``, ``in_waiting``, the
-buffer resets, and ``readline`` and ``read_until``. Times are simulated seconds on ``vn_clock``, which
+buffer resets, and ``readline`` and ``read_until``. Times are simulated seconds on ``clock``, which
 a client should use for its own deadlines: a read's timeout passes in simulated time, and so does
-``read_until``'s. A closed port raises ``SerialException`` as pyserial's do; so does a device
+``read_until``'s (the port is a ``port.ClockedSerial``: vnhost's transport runs on that clock). A
+malformed URL (an unknown option, a bad value) raises ``SerialException`` as pyserial's own handlers
+do, in their words ("expected a string in the form ..."); so does a closed port, and a device
 unplugged by the simulator's ``close_at`` and ``replug_at``, until it is back and the port opened
 again. ``for_engine`` puts any device engine with the simulator's interface behind such a port.
 """
 
 import errno
 
-from serial.serialutil import SerialBase, SerialException
+from serial.serialutil import SerialException
 
 try:
     from serial.serialutil import PortNotOpenError          # pyserial 3.5
@@ -22,6 +24,8 @@ except ImportError:                                          # pyserial 3.4: one
     def PortNotOpenError():
         return _NOT_OPEN
 
+from ..errors import ConfigError
+from ..port import ClockedSerial
 from ..sim.clock import make_clock
 from ..sim.device import SimulatedVN100
 from ..sim.options import from_url as options_from_url
@@ -32,13 +36,13 @@ READ_BUFFER = 1 << 20
 LF = b"\n"
 
 
-class Serial(SerialBase):
-    """The port of a simulated VN-100: ``sim`` is the device, ``vn_clock`` its clock, ``lost_bytes``
+class Serial(ClockedSerial):
+    """The port of a simulated VN-100: ``sim`` is the device, ``clock`` its clock, ``lost_bytes``
     what overflowed READ_BUFFER unread."""
 
     def __init__(self, port=None, baudrate=115200, *args, **kwargs):
         self.sim = None
-        self.vn_clock = None
+        self.clock = None
         self.lost_bytes = 0
         self._out = bytearray()
         super().__init__(port, baudrate, *args, **kwargs)
@@ -50,7 +54,7 @@ class Serial(SerialBase):
         ``clock``: a device model written elsewhere plugs in where the simulator does."""
         serial = cls()
         serial.port = "vnsim://engine"
-        serial.sim, serial.vn_clock = engine, clock
+        serial.sim, serial.clock = engine, clock
         serial.is_open = True
         return serial
 
@@ -58,7 +62,7 @@ class Serial(SerialBase):
         if self.is_open:
             raise SerialException("Port is already open.")
         if self.sim is not None:   # the same simulated device, plugged in again
-            if not self.sim.plug_in(self.vn_clock.now()):
+            if not self.sim.plug_in(self.clock.now()):
                 raise SerialException(errno.ENOENT, "could not open port {}: no such device (the simulated "
                                       "cable is pulled)".format(self.port))
             self._out.clear()
@@ -70,10 +74,14 @@ class Serial(SerialBase):
         self.is_open = True
 
     def from_url(self, url):
-        """A new simulated device and its clock, with the options of ``url`` (ConfigError if bad)."""
-        options = options_from_url(url)
-        self.vn_clock = make_clock(options["speed"])
-        self.sim = SimulatedVN100(options)
+        """A new simulated device and its clock, with the options of ``url``; SerialException, in
+        pyserial's handlers' words, if they are bad."""
+        try:
+            options = options_from_url(url)
+            sim = SimulatedVN100(options)
+        except ConfigError as exc:
+            raise SerialException('expected a string in the form "vnsim://[?option=value&...]": {}'.format(exc)) from None
+        self.clock, self.sim = make_clock(options["speed"]), sim
 
     def close(self):
         # Not io.RawIOBase.close(): that would mark the object closed for good, and a port is
@@ -94,7 +102,7 @@ class Serial(SerialBase):
 
     def _pump(self):
         self.sim.host_baud = self._baudrate
-        data = self.sim.output(self.vn_clock.now())
+        data = self.sim.output(self.clock.now())
         if self.sim.closed:
             raise _unplugged()
         if data:
@@ -105,11 +113,11 @@ class Serial(SerialBase):
                 self.lost_bytes += excess
 
     def _deadline(self):
-        return None if self._timeout is None else self.vn_clock.now() + self._timeout
+        return None if self._timeout is None else self.clock.now() + self._timeout
 
     def _wait(self, deadline):
         """Until bytes are there to read (True) or ``deadline``, simulated, has passed (False)."""
-        clock = self.vn_clock
+        clock = self.clock
         while True:
             self._pump()
             if self._out:
@@ -178,9 +186,9 @@ class Serial(SerialBase):
         self._check_open()
         data = bytes(data)
         self._pump()
-        self.sim.receive(data, self.vn_clock.now())
-        if self.vn_clock.virtual:  # on virtual time, sending takes its time on the wire
-            self.vn_clock.sleep(10.0 * len(data) / (self._baudrate or 115200))
+        self.sim.receive(data, self.clock.now())
+        if self.clock.virtual:  # on virtual time, sending takes its time on the wire
+            self.clock.sleep(10.0 * len(data) / (self._baudrate or 115200))
         return len(data)
 
     def reset_input_buffer(self):
