@@ -47,9 +47,10 @@ def _source_of(module, path, node):
     return ".".join(base + ([node.module] if node.module else []))
 
 
-def _imports(module, path):
-    """(line, imported module, name or None) for every import in the file, at any level."""
-    for node in ast.walk(_tree(path)):
+def _imports(module, path, top_only=False):
+    """(line, imported module, name or None) for every import in the file, at any level (or only
+    those run when the module is imported: outside functions)."""
+    for node in (_top_level(_tree(path)) if top_only else ast.walk(_tree(path))):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield node.lineno, alias.name, None
@@ -59,14 +60,29 @@ def _imports(module, path):
                 yield node.lineno, source, alias.name
 
 
+def _top_level(tree):
+    blocks = [tree.body]
+    while blocks:
+        for node in blocks.pop():
+            yield node
+            if isinstance(node, (ast.If, ast.Try, ast.With)):
+                blocks += [node.body, getattr(node, "orelse", []), getattr(node, "finalbody", [])]
+                blocks += [handler.body for handler in getattr(node, "handlers", [])]
+
+
+def _target(source, name):
+    target = source + "." + name if name and source + "." + name in MODULES else source
+    while target and target not in MODULES and "." in target:
+        target = target.rsplit(".", 1)[0]
+    return target
+
+
 def _graph():
     edges = {}
     for module, path in MODULES.items():
         out = edges.setdefault(module, set())
         for _, source, name in _imports(module, path):
-            target = source + "." + name if name and source + "." + name in MODULES else source
-            while target and target not in MODULES and "." in target:
-                target = target.rsplit(".", 1)[0]
+            target = _target(source, name)
             if target in MODULES and target != module:
                 out.add(target)
     return edges
@@ -131,14 +147,27 @@ def _facade(path):
     return path.endswith("__init__.py") and "__all__" in _defined(path)
 
 
+def _readme_code():
+    """The README's Python examples, as one module's source."""
+    with open(os.path.join(ROOT, "README.md")) as f:
+        parts = f.read().split("```python\n")[1:]
+    return "\n".join(part.split("```")[0] for part in parts)
+
+
 def test_every_name_is_imported_from_the_module_that_defines_it():
     """No compatibility re-export: ``from vnhost.X import name`` finds ``name`` defined in X (or X's
-    submodule ``name``), wherever it is written: the package, the tests, the benchmarks, the scripts."""
+    submodule ``name``), wherever it is written: the package, the tests, the benchmarks, the scripts,
+    the README's examples."""
     defined = {module: _defined(path) for module, path in MODULES.items()}
     wrong = []
-    for path in _sources("vnhost", "tests", "bench", "scripts"):
+    readme = ast.parse(_readme_code())
+    assert any(isinstance(node, ast.ImportFrom) for node in ast.walk(readme))
+    for path in list(_sources("vnhost", "tests", "bench", "scripts")) + ["README.md"]:
         module = _name(path) if path.startswith(PACKAGE + os.sep) else "tests.x"
-        for line, source, name in _imports(module, path):
+        found = _imports(module, path) if path != "README.md" else (
+            (node.lineno, node.module, alias.name) for node in ast.walk(readme)
+            if isinstance(node, ast.ImportFrom) for alias in node.names)
+        for line, source, name in found:
             if name is None or source not in MODULES or name == "*":
                 continue
             if name in defined[source] or source + "." + name in MODULES or _facade(MODULES[source]):
@@ -174,3 +203,50 @@ def test_what_every_command_opens_a_device_with_stays_light():
             "assert 'numpy' not in sys.modules")
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+#: Imported only when asked for: numpy (``vnhost --help`` and every light command go without it) and
+#: the optional extras.
+HEAVY_ROOTS = ("numpy", "matplotlib", "pygeomag")
+
+
+def _heavy_modules():
+    """The modules that import numpy when imported (through their imports outside functions)."""
+    heavy, edges = set(), {}
+    for module, path in MODULES.items():
+        edges[module] = set()
+        for _, source, name in _imports(module, path, top_only=True):
+            if source and source.split(".")[0] in HEAVY_ROOTS:
+                heavy.add(module)
+            target = _target(source or "", name)
+            if target in MODULES and target != module:
+                edges[module].add(target)
+    changed = True
+    while changed:
+        changed = False
+        for module, targets in edges.items():
+            if module not in heavy and targets & heavy:
+                heavy.add(module)
+                changed = True
+    return heavy
+
+
+def test_a_function_level_import_defers_numpy_or_an_extra():
+    """An import inside a function keeps a light module light: it is in a module that does not
+    import numpy, and what it imports does (or is an optional extra). Everything else is imported at
+    the top of its module."""
+    heavy = _heavy_modules()
+    assert "vnhost.cli" not in heavy and "vnhost.procedure.recovery" not in heavy and "vnhost.solver.fit" in heavy
+    wrong = []
+    for module, path in MODULES.items():
+        top = {id(node) for node in _top_level(_tree(path))}
+        for node in ast.walk(_tree(path)):
+            if not isinstance(node, (ast.Import, ast.ImportFrom)) or id(node) in top:
+                continue
+            for alias in node.names:
+                source = alias.name if isinstance(node, ast.Import) else _source_of(module, path, node)
+                target = _target(source or "", None if isinstance(node, ast.Import) else alias.name)
+                extra = (source or "").split(".")[0] in HEAVY_ROOTS
+                if module in heavy and not extra or not extra and target not in heavy:
+                    wrong.append("{}:{}: {}".format(os.path.relpath(path, ROOT), node.lineno, ast.unparse(node)))
+    assert not wrong, "function-level imports that defer nothing:\n" + "\n".join(wrong)

@@ -279,7 +279,8 @@ def test_a_device_that_goes_silent_mid_run_is_rolled_back_when_it_answers_again(
 
 STEP_WITHOUT_THE_PORT = r"""
 import sys
-from vnhost.procedure.machine import Calibration, Done, Listen, Options, Prompt, Read, SaveBackup, Write
+from vnhost.procedure.contract import Done, Listen, Options, Prompt, Read, SaveBackup, Write
+from vnhost.procedure.machine import Calibration
 from vnhost.protocol import AsyncMessage
 from vnhost.registers import (AsyncDataOutputFrequency, AsyncDataOutputType, FirmwareVersion, MagCalControl,
                              ModelNumber, SerialNumber)

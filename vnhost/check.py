@@ -23,13 +23,19 @@ computed): it is what drift looks like, and ``vnhost history`` follows it.
 
 import numpy as np
 
+from .binary import carries
 from .errors import NoResponseError
 from .procedure.limits import DEFAULT_MAX_DIP_SPREAD_DEG, DEFAULT_MAX_NORM_VARIATION_PCT
-from .protocol import COMPENSATED_MAG_TYPES
 from .procedure.validation import verdict
-from .solver.coverage import MIN_SWEEP_DEG, sweep_deg
-from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagAccelRates,
-                        MagCalControl, MagCompensation)
+from .procedure.vehicle import check_vehicle
+from .protocol import COMPENSATED_MAG_TYPES
+from .record import collect
+from .registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+                        MagAccelRates, MagCalControl, MagCompensation)
+from .solver.coverage import MIN_SWEEP_DEG, coverage, sweep_deg
+from .solver.data import Samples
+from .solver.ellipsoid import sphere_seed
+from .solver.metrics import verify
 
 MIN_SAMPLES = 50             # samples needed, besides MIN_SWEEP_DEG of turning, to judge
 MIN_RESIDUAL_GRID_PCT = 15.0  # coverage of the 100-cell grid for a sphere fit of the residual hard iron
@@ -40,9 +46,6 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
           gyro_consistent=None, bound=None):
     """The check's verdict and figures for ``samples`` of the compensated output (a dict). ``bound``:
     the heading bound of the metrics, where not the whole sphere's (a vehicle's envelope)."""
-    from .solver.coverage import coverage
-    from .solver.ellipsoid import sphere_seed
-    from .solver.metrics import verify
     X = np.asarray(samples.mag, float)
     out = {"samples": int(len(X)), "sweep_deg": sweep_deg(X), "verification": None, "coverage": None,
            "residual_hard_iron": None, "residual_hard_iron_pct": None,
@@ -83,16 +86,12 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
 
 def listen(device, seconds, progress=None):
     """Samples of the output as it is, for ``seconds`` of the device's clock; nothing is written."""
-    from .record import collect
-    from .solver.data import Samples
     ador = device.read_register(AsyncDataOutputType).ador
     rate = device.read_register(AsyncDataOutputFrequency).rate
     if ador in COMPENSATED_MAG_TYPES and rate:
         t, mag, accel, gyro = collect(device, seconds, progress)
         return Samples(mag, t, accel, gyro, units="G"), "asynchronous output (register 6 = {}, {} Hz)".format(ador, rate)
     if not (ador and rate):   # ASCII off: a binary output (registers 75-77) may carry the compensated field
-        from .binary import carries
-        from .registers import BINARY_OUTPUTS
         for cls in BINARY_OUTPUTS:
             value = device.read_optional(cls)
             if value is not None and carries(value, "mag"):
@@ -104,7 +103,6 @@ def listen(device, seconds, progress=None):
 
 
 def _poll(device, seconds, progress):
-    from .solver.data import Samples
     clock = device.clock
     start = clock.now()
     t, mag, accel, gyro = [], [], [], []
@@ -131,7 +129,6 @@ def check(device, seconds=60.0, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PC
     ``with_samples`` the samples too. Changes nothing. On a vehicle (``procedure.vehicle``) the
     heading bound is over the envelope its motion showed, and ``reference`` (the local field) is
     what the dip is held against."""
-    from .procedure.vehicle import check_vehicle
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}

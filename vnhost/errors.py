@@ -6,6 +6,7 @@ handle differently, not a place in the code. Every class can be built from its m
 """
 
 import re
+import signal
 
 
 class VnhostError(Exception):
@@ -108,7 +109,6 @@ class NotEnoughDataError(VnhostError):
 
 def interrupted_text(signum):
     """The one wording for a run stopped by a signal: "interrupted (SIGINT, Ctrl-C)"."""
-    import signal
     try:
         name = signal.Signals(signum).name
     except (TypeError, ValueError):
@@ -122,7 +122,6 @@ class Interrupted(VnhostError):
     the signal is then read from the text where it names one."""
 
     def __init__(self, signum=None, message=None):
-        import signal
         if isinstance(signum, str) and message is None:
             message, signum = signum, None
         if signum is None:

@@ -27,6 +27,9 @@ import math
 import os
 import re
 
+from .errors import ConfigError
+from .files import atomic_json
+
 DRIFT_HARD_IRON_G = 0.005       # 5 mG: about 1 deg of heading where the horizontal field is 0.25 G
 DRIFT_HEADING_FACTOR = 2.0
 DRIFT_HEADING_FLOOR_DEG = 1.0
@@ -49,7 +52,6 @@ SAMPLES_NOTE = {"calibrate": "the raw field, as collected by this calibration",
 
 def save(state_dir, kind, report, samples=None, now=None):
     """Keep ``report`` (with ``kind`` and ``time`` added) and, if given, its samples; returns the JSON path."""
-    from .errors import ConfigError
     now = now or datetime.datetime.now(datetime.timezone.utc)
     folder = _serial_dir(state_dir, report.get("serial_number"))
     base = os.path.join(folder, "{}-{}".format(_stamp(now), kind))
@@ -57,11 +59,10 @@ def save(state_dir, kind, report, samples=None, now=None):
     try:
         os.makedirs(folder, exist_ok=True)
         if samples is not None and len(samples):
-            from .solver.data import write_samples
+            from .solver.data import write_samples     # (numpy: history is imported by every --help)
             write_samples(base + ".csv", samples, {"serial_number": report.get("serial_number"),
                                                   "samples": SAMPLES_NOTE[kind]})
             record["samples_file"] = os.path.basename(base + ".csv")
-        from .files import atomic_json
         atomic_json(base + ".json", record)   # synced: a power cut leaves the old history or the new
     except OSError as exc:
         raise ConfigError("cannot keep the report in {}: {}".format(folder, exc)) from None

@@ -17,6 +17,8 @@ import logging
 import os
 import sys
 
+from .errors import Interrupted
+
 #: syslog priorities as journald reads them from a line's "<N>" prefix (sd-daemon(3))
 JOURNAL_PRIORITY = {logging.CRITICAL: 2, logging.ERROR: 3, logging.WARNING: 4, logging.INFO: 6,
                     logging.DEBUG: 7}
@@ -73,7 +75,6 @@ class Handler(logging.StreamHandler):
     logging would otherwise swallow one raised while a line is being written."""
 
     def handleError(self, record):
-        from .errors import Interrupted
         if isinstance(sys.exc_info()[1], Interrupted):
             raise sys.exc_info()[1]
         super().handleError(record)

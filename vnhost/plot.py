@@ -27,6 +27,7 @@ The input is what ``solver.data.read_recording`` reads: a sample file (fitted he
 a report kept by ``vnhost calibrate`` or ``vnhost check`` (its samples and the solution it wrote).
 """
 
+import io
 import logging
 import os
 import re
@@ -37,6 +38,11 @@ from typing import Optional
 import numpy as np
 
 from .errors import ConfigError, NotEnoughDataError, RejectedError
+from .files import atomic_write
+from .solver.coverage import GRID_BANDS, GRID_SECTORS, coverage, directions, grid_cell
+from .solver.data import read_recording, report_kind
+from .solver.fit import fit
+from .solver.metrics import compensate
 
 log = logging.getLogger(__name__)
 PROJECTIONS = ((0, 1), (0, 2), (1, 2))   # X-Y, X-Z, Y-Z
@@ -76,7 +82,6 @@ def _pyplot():
 
 
 def _host_fit(path, samples):
-    from .solver.fit import fit
     name = os.path.basename(path)
     try:
         solution = fit(samples)
@@ -88,7 +93,6 @@ def _host_fit(path, samples):
 
 def load(path):
     """The Drawing for a sample file (fitted here, if it can be) or a kept report."""
-    from .solver.data import read_recording, report_kind
     samples, report = read_recording(path)
     if report is None:
         return _host_fit(path, samples)
@@ -254,7 +258,6 @@ def _norm(fig, grid, d, X, Y, radius, when, when_label):
 
 def _coverage(fig, grid, plt, d, Y):
     from matplotlib.patches import Patch
-    from .solver.coverage import GRID_BANDS, GRID_SECTORS, coverage, directions, grid_cell
     ax = fig.add_subplot(grid[2, 3:6])
     centre = np.zeros(3) if d.centred else Y.mean(axis=0)
     U = directions(Y, centre)
@@ -289,7 +292,6 @@ def coverage_title(cov, n, d):
 
 def figure(path):
     """The matplotlib figure for ``path`` (see the module docstring)."""
-    from .solver.metrics import compensate
     plt = _pyplot()
     d = load(path)
     X = np.asarray(d.samples.mag, float)
@@ -319,8 +321,6 @@ def draw(path, output, dpi=110):
     """Draw the figure for ``path`` (see the module docstring) into ``output`` (PNG)."""
     plt = _pyplot()
     fig = figure(path)
-    import io
-    from .files import atomic_write
     buffer = io.BytesIO()
     try:
         fig.savefig(buffer, dpi=dpi, format="png")

@@ -21,11 +21,14 @@ import numpy as np
 from .errors import NoResponseError, ProtocolError
 from .procedure.backup import restore_plan, same
 from .procedure.contract import Failure, Listen, Read, Write
+from .procedure.report import not_passed
+from .procedure.runner import Runner
 from .procedure.streams import ascii_writes
 from .procedure.transaction import Transaction
 from .protocol import MAG_ACCEL_TYPES
 from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, HsiMode, HsiOutput,
                         MagCalControl, MagCompensation)
+from .solver.data import Samples, regular_times
 
 #: What a recording changes, read first (and written back after, or on any failure).
 RECORD_BACKED_UP = (MagCompensation, MagCalControl, AsyncDataOutputType, AsyncDataOutputFrequency, CalculatedMagCal)
@@ -124,7 +127,6 @@ class Recording(Transaction):
         return self._done(now)
 
     def report(self):
-        from .procedure.report import not_passed
         state, reason, message = ("passed", None, "recorded") if self.passed() else not_passed(self)
         return {"status": state, "reason": reason, "message": message, "samples": len(self.taken[0]),
                 "restored": self.restored, "flash": self.flash_state(), "notes": list(self.notes)}
@@ -180,7 +182,6 @@ def collect(device, seconds, progress=None, binary_rate=None):
 
 def _arrays(t, mag, accel, gyro, rate=None):
     """(t from 0 at the steady rate, mag, accel or None, gyro or None) as arrays."""
-    from .solver.data import regular_times
     t = [x - t[0] for x in t] if t else []
     t = list(regular_times(t, rate or None))
     accel = np.array(accel, float) if accel else np.zeros((0, 3))
@@ -193,8 +194,6 @@ def record(device, seconds, progress=None, journal=None, port=None):
     """Samples of the raw field for ``seconds``, and the header lines that say how they were taken.
     The device's own error (or the signal's) is raised when the recording did not pass; the registers
     are back as found either way (or the journal says what the next command has to complete)."""
-    from .procedure.runner import Runner
-    from .solver.data import Samples
     info = device.info or device.identify()
     machine = Recording(info, seconds, port)
     report = Runner(device, port=port, journal=journal, machine=machine, ui=_Progress(progress)).run()

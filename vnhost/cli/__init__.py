@@ -34,6 +34,7 @@ The package, one module per command family, each imported only when one of its c
 
 import logging
 import signal
+import traceback
 
 import click
 
@@ -147,7 +148,6 @@ def _run(argv, outcome):
     except BrokenPipeError:
         return EXIT_OK
     except Exception as exc:   # a bug: the device was put back where a transaction was under way
-        import traceback
         if not log.handlers:
             setup_logging()
         log.debug("%s", "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).rstrip())

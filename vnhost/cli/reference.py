@@ -12,7 +12,7 @@ import functools
 
 import click
 
-from ..reference import STRENGTH_RANGE
+from ..reference import STRENGTH_RANGE, BadReference, resolve
 
 OPTIONS = (
     click.option("--field-strength", type=float, envvar="VNHOST_FIELD_STRENGTH", default=None, metavar="G",
@@ -30,7 +30,6 @@ def reference_options(command):
     """Add the reference options to a click command; it receives ``reference`` instead."""
     @functools.wraps(command)
     def wrapper(*args, field_strength=None, dip=None, location=None, **kwargs):
-        from ..reference import BadReference, resolve
         try:
             kwargs["reference"] = resolve(field_strength, dip, location)
         except BadReference as exc:

@@ -17,6 +17,7 @@ from collections import namedtuple
 import numpy as np
 
 from ..geometry import attitude_grid, headings
+from ..solver.align import SIGNIFICANCE, align, left_in
 from ..solver.fit import PREDICTION_SIGMAS
 from .frames import raw_field
 from .validation import implausible
@@ -74,7 +75,6 @@ def candidates(host, host_raw, onboard_raw, raw_data):
     the notes that say why any was left out). ``host`` is the solver's Solution, ``host_raw`` and
     ``onboard_raw`` (C, B) for the raw field (``onboard_raw`` None without one), ``raw_data`` the
     raw samples they are validated and aligned on."""
-    from ..solver.align import SIGNIFICANCE, align, left_in
     dip = host.basis[2]      # the dip the host prediction was taken at
     out, notes = [], []
     problem = implausible(*host_raw, raw=raw_data.mag)

@@ -11,9 +11,13 @@ import numpy as np
 
 from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError, RejectedError
 from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
+from ..solver.align import refusal
+from ..solver.coverage import MIN_SWEEP_DEG, coverage, sweep_deg
+from ..solver.fit import PlanarMotion, planar_offsets
+from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
 from .backup import same
-from .collection import held_still
 from .choice import alignment_report, candidates, choose, uncertain
+from .collection import held_still
 from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
 from .frames import register23, to_raw
 from .limits import (MIN_SOLVE_SAMPLES, MIN_VERIFY_GRID_PCT, MIN_VERIFY_SAMPLES, STILL_RATE, STILL_WAIT_SECONDS,
@@ -36,9 +40,6 @@ class Closing:
         return to_raw(self.saved[MagCompensation], C, B)
 
     def _solve(self, now, reg47):
-        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
-        from ..solver.align import refusal
-        from ..solver.fit import PlanarMotion
         self._enter("solve", now)
         data = self.collection_data = self._arrays()
         raw_data = self.collected = self._raw_samples(data)
@@ -54,18 +55,18 @@ class Closing:
         if self.host is None:
             # one observability test for every source: what the host fit cannot support, the on-board
             # solution is not taken from either
-            refusal = self.host_refusal or RejectedError("not enough data for a host fit")
-            if isinstance(refusal, PlanarMotion):
+            refused = self.host_refusal or RejectedError("not enough data for a host fit")
+            if isinstance(refused, PlanarMotion):
                 if self.options.allow_offsets_only:
                     return self._offsets_only(now, raw_data)
-                raise Failure("planar_motion", "{}{}".format(refusal, "; on a vehicle, which cannot be turned so: give "
+                raise Failure("planar_motion", "{}{}".format(refused, "; on a vehicle, which cannot be turned so: give "
                               "--field-strength G --dip DEG (or --location LAT,LON) to calibrate over its envelope, or "
                               "--allow-offsets-only for the offsets in the plane of its turns; nothing was applied"
                               if self.vehicle.unreferenced else ""))
             if self.vehicle.unreferenced:   # a vehicle's motion without the field: what a driver can do instead
                 raise Failure("host_fit_refused", "a vehicle's motion, " + self.vehicle.advice() + "; nothing was applied")
             raise Failure("host_fit_refused", "{}; the on-board solution is not judged on data that cannot "
-                                              "support a fit".format(refusal))
+                                              "support a fit".format(refused))
         self.host_raw = (self.host.C, self.host.B) if self.options.dry_run else \
             self._frame_raw(self.host.C, self.host.B)
         fault = refusal(self.host.alignment)
@@ -140,7 +141,6 @@ class Closing:
         return self._done(now)
 
     def _offsets_only(self, now, raw_data):
-        from ..solver.fit import planar_offsets
         reg23 = self.saved[MagCompensation]
         C, B = planar_offsets(raw_data, np.array(reg23.C), np.array(reg23.B))
         self.solution, self.source = (C, B), "host-offsets"
@@ -197,7 +197,6 @@ class Closing:
         """Where the device was not turned after collection: the host's solution judged on the collection
         itself, each block judged by a fit of the others (``solver.holdout``), by the same tests as fresh
         data; None where that cannot be done (another source chosen, too short a record)."""
-        from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
         data = self.collection_data
         if data is None or self.source != "host" or self.options.dry_run:
             return None
@@ -219,7 +218,6 @@ class Closing:
         return v
 
     def _grow_verify_coverage(self, X):
-        from ..solver.coverage import coverage
         cov = coverage(X, np.zeros(3))
         cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
         self.coverage = cov

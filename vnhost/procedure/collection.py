@@ -15,9 +15,15 @@ from collections import namedtuple
 import numpy as np
 
 from ..errors import RejectedError, VnhostError
-from ..solver.fit import PREDICTION_SIGMAS
+from ..solver.align import MIN_STILL_MOMENTS, refusal
+from ..solver.coverage import coverage, directions, grid_cell, octant, suggest
+from ..solver.ellipsoid import sphere_seed
+from ..solver.fit import PREDICTION_SIGMAS, PlanarMotion, fit, rotation_heading_sigma_deg
+from ..solver.stillness import check_gyro, gyro_diagnosis
 from .limits import (HELD_DEG, HELD_SECONDS, MIN_BINS_HOST, MIN_COLLECT_SECONDS, MIN_HOST_SECONDS, MOVED_DEG,
-                     PLANAR_FOR_GOOD_DEG, QUICK_FIT_SAMPLES, REG47_STABLE_SECONDS, REG47_TOLERANCE, TARGET_PREDICTED_DEG)
+                     PLANAR_FOR_GOOD_DEG, QUICK_FIT_SAMPLES, REG47_STABLE_SECONDS, REG47_TOLERANCE,
+                     TARGET_PREDICTED_DEG)
+from .vehicle import MIN_VEHICLE_TURN_DEG, VEHICLE_MAX_TILT_DEG
 
 #: host: the solver's Solution or None; predicted: degrees (inf without a fit); refusal: the error a
 #: fit was refused with, or None; mags: the samples fitted (the coverage is judged on them).
@@ -28,7 +34,6 @@ def quick_fit(data, final=False, gyro_consistent=None):
     """The host fit on ``data`` (all of it and robust when ``final``, else an evenly spaced subset
     of at most QUICK_FIT_SAMPLES that keeps each fit quick) and its predicted heading error.
     ``gyro_consistent``: what an earlier fit's gyro check found (``gyro_verdict``)."""
-    from ..solver.fit import fit
     step = 1 if final else max(1, len(data) // QUICK_FIT_SAMPLES)
     everything = len(data)
     if step > 1:
@@ -56,7 +61,6 @@ class Coverage:
 
     def centre_for(self, host, mags):
         """The centre to judge ``mags`` about, fixing it on the first trusted host fit."""
-        from ..solver.ellipsoid import sphere_seed
         if host is not None:
             if self.centre is None and host.model >= 9:
                 self.centre = np.array(host.B)
@@ -65,7 +69,6 @@ class Coverage:
 
     def grow(self, mags, centre):
         """The coverage dict of ``mags`` about ``centre``, with every bin and cell ever seen counted."""
-        from ..solver.coverage import coverage, directions, grid_cell, octant, suggest
         U = directions(mags, centre)
         if len(U):
             self.bins_seen[np.unique(octant(U))] = True
@@ -85,7 +88,6 @@ def gyro_verdict(host, before, data=None):
     device's gyro judged on the first part of a record stays judged where the whole record cannot
     say: AN012's revolutions held still for most of the time leave the check too few turning windows
     of its length, though the first revolutions judged it."""
-    from ..solver.stillness import check_gyro
     vertical = (host.alignment or {}).get("vertical") if host is not None else None
     found = vertical.get("gyro_consistent") if vertical else None
     if found is None and before is None and data is not None and data.gyro is not None and \
@@ -98,7 +100,6 @@ def vertical_limits(host, predicted):
     """The prediction misses the target mostly because of the rotation's (the vertical's) part."""
     if predicted <= TARGET_PREDICTED_DEG:
         return False
-    from ..solver.fit import rotation_heading_sigma_deg
     rotation_only = rotation_heading_sigma_deg(host.rotation_cov, host.basis[2])
     return PREDICTION_SIGMAS * float(np.max(rotation_only)) > 0.7 * predicted
 
@@ -190,8 +191,6 @@ def gyro_hopeless(c):
     paused yet) and the Poisson sigma of k, at the rate of the seconds so far. Whether more would
     meet the target is the prediction's to say at the time limit: how fast it falls as still moments
     come is not known well enough to refuse on."""
-    from ..solver.align import MIN_STILL_MOMENTS
-    from ..solver.stillness import gyro_diagnosis
     vertical = (c.host.alignment or {}).get("vertical") if c.host is not None else None
     if not vertical or vertical.get("gyro_consistent") is not False or c.elapsed < MIN_COLLECT_SECONDS:
         return None
@@ -216,8 +215,6 @@ def planar_hopeless(c):
     planar for good once it has turned more than AN012's one revolution about the vertical
     (PLANAR_FOR_GOOD_DEG): no fit of the sphere comes of it. Never with a reference (a vehicle is then
     calibrated over its envelope) nor with --allow-offsets-only (offsets in the plane are asked for)."""
-    from ..solver.fit import PlanarMotion
-    from .vehicle import MIN_VEHICLE_TURN_DEG, VEHICLE_MAX_TILT_DEG
     m = c.vehicle.motion
     if c.options.reference is not None or c.options.allow_offsets_only or c.host is not None or \
             not isinstance(c.refusal, PlanarMotion) or m is None or c.vehicle.excluded or \
@@ -240,7 +237,6 @@ def rotation_hopeless(c):
     quick fit (every other sample, no outliers removed) they stood 12 sigma apart at 19 s on
     vnhost's simulator, and on three of the literature model's sixty runs late in collection, where
     the whole run's fit agreed with itself."""
-    from ..solver.align import refusal
     aligned = (c.host.alignment or {}) if c.host is not None else {}
     if c.elapsed < MIN_HOST_SECONDS or not aligned.get("implausible"):
         return None

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..geometry import compose
 from ..registers import MagCompensation
+from ..solver.data import Samples
 
 
 def register23(C, B):
@@ -39,7 +40,6 @@ def raw_field(mag, C, B):
 
 def raw_samples(data, reg23):
     """``Samples`` of the field after ``reg23`` as samples of the raw field."""
-    from ..solver.data import Samples
     return Samples(raw_field(data.mag, reg23.C, reg23.B), data.t, data.accel, data.gyro, units="G")
 
 
@@ -48,7 +48,6 @@ def raw_samples_onboard(data, received, reg23, readings):
     on-board) as samples of the raw field: each sample, received at ``received[k]``, is undone with
     the reading of register 47 current then. ``readings``: (time, register 47's flat values), in
     time order, the first one at -inf."""
-    from ..solver.data import Samples
     times = np.array([t for t, _ in readings])
     raw = np.empty_like(data.mag)
     received = np.asarray(received, float)

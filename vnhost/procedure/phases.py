@@ -12,12 +12,14 @@ import numpy as np
 from ..errors import NoDeviceError, ProtocolError
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, firmware_generation)
+from ..solver.data import Samples, regular_times
 from .choice import alignment_report
-from .collection import Collected, completeness, enough, gyro_verdict, held_still, hopeless, quick_fit, still_advice
+from .collection import (Collected, completeness, enough, gyro_verdict, held_still, hopeless, quick_fit,
+                         still_advice)
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
 from .frames import raw_samples, raw_samples_onboard
-from .limits import (FIT_EVERY_SECONDS, HELD_SECONDS, HOPELESS_CONFIRM_SECONDS, MAX_FIELD_G, MIN_FIELD_G, MIN_FIT_SAMPLES,
-                     MIN_HOST_SECONDS, STREAM_SECONDS)
+from .limits import (FIT_EVERY_SECONDS, HELD_SECONDS, HOPELESS_CONFIRM_SECONDS, MAX_FIELD_G, MIN_FIELD_G,
+                     MIN_FIT_SAMPLES, MIN_HOST_SECONDS, STREAM_SECONDS)
 from .streams import stream_writes
 
 #: A device without register 3 (read as None: ``backup.OPTIONAL``) is refused before anything is written.
@@ -180,7 +182,6 @@ class Collecting:
 
     def _arrays(self):
         """The samples taken so far as ``Samples`` (times made regular at the output's rate)."""
-        from ..solver.data import Samples, regular_times
         t = regular_times([s[0] for s in self.samples], self.stream_rate())
         mag = np.array([s[1] for s in self.samples], float)
         accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None

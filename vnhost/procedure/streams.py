@@ -2,16 +2,16 @@
 
 The asynchronous ASCII output (registers 6 and 7) carries the magnetometer in some of its types
 (``protocol.ASYNC_LAYOUT`` says which: ``MAG_ACCEL_TYPES`` and ``COMPENSATED_MAG_TYPES``, which the
-machine, ``record`` and ``check`` all take from here; VNIMU's is uncompensated, before registers 23
+machine, ``record`` and ``check`` all take from there; VNIMU's is uncompensated, before registers 23
 and 47, so a calibration, which reads the output as compensated, switches it to VNYMR); a binary output (registers 75-77) that
 another program set up may carry it instead, and is then listened to as it is. Also the writes a
 run makes to its output and undoes before the end. Pure: values in, values out.
 """
 
+from ..binary import carries
+from ..protocol import COMPENSATED_MAG_TYPES, MAG_ACCEL_TYPES
 from ..registers import BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType
 from .contract import Write
-
-from ..protocol import COMPENSATED_MAG_TYPES, MAG_ACCEL_TYPES
 
 #: What a calibration listens to as it is: the magnetometer with the accelerometer, compensated as the
 #: output is (VNIMU's magnetometer is uncompensated, before registers 23 and 47: the run switches it).
@@ -27,7 +27,6 @@ FALLBACK_RATE = 40
 def binary_source(saved):
     """The binary output (registers 75-77) that streams the magnetometer and the accelerometer,
     when the ASCII output does not (a device another program set up), else None."""
-    from ..binary import carries
     if saved[AsyncDataOutputType].ador in LISTENED_TYPES and saved[AsyncDataOutputFrequency].rate:
         return None
     for cls in BINARY_OUTPUTS:

@@ -11,6 +11,8 @@ from collections import namedtuple
 
 import numpy as np
 
+from ..solver.coverage import coverage
+from ..solver.metrics import compensate, verify
 from .limits import (MAX_CONDITION, MAX_HARD_IRON_G, MAX_RADIUS_G, MAX_SOFT_IRON_DEVIATION, MIN_RADIUS_G,
                      MIN_VERIFY_GRID_PCT)
 
@@ -38,7 +40,6 @@ def implausible(C, B, raw=None):
     if np.linalg.norm(B) > MAX_HARD_IRON_G:
         return "the hard iron is implausible ({:.2f} G)".format(np.linalg.norm(B))
     if raw is not None:
-        from ..solver.metrics import compensate
         radius = float(np.median(np.linalg.norm(compensate(raw, C, B), axis=1)))
         if not MIN_RADIUS_G <= radius <= MAX_RADIUS_G:
             return "the compensated field radius {:.3f} G is implausible".format(radius)
@@ -61,8 +62,6 @@ def verification(data, C, B, options, rotation_cov=None, gyro_consistent=None, p
     bound where it is not the whole sphere's (a vehicle's envelope). ``accelerometer``: the bias and
     lever arm the collection took out of the vertical, taken out of the fresh data's too (a lever arm
     tilts the accelerometer's vertical in step with the turning, which the dip test would count)."""
-    from ..solver.coverage import coverage
-    from ..solver.metrics import compensate, verify
     m = verify(data, C, B, options.max_norm_variation, rotation_cov=rotation_cov, gyro_consistent=gyro_consistent,
                accelerometer=accelerometer)
     if bound is not None:

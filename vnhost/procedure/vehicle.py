@@ -23,6 +23,11 @@ import math
 import numpy as np
 
 from ..errors import NotEnoughDataError, VnhostError
+from ..reference import Reference
+from ..solver.align import dip_angles
+from ..solver.envelope import envelope_bound, envelope_seen, fit_envelope, without_lean
+from ..solver.stillness import accel_down, turn_rate, unit
+from .choice import Candidate, predicted
 from .contract import Failure
 
 VEHICLE_MAX_TILT_DEG = 30.0     # a vehicle's tilt stays within this of its mean; a hand-held device's does not
@@ -61,7 +66,6 @@ RATE_SECONDS = 10.0             # the turn rate the live line shows: over the la
 def motion(data):
     """{"tilt_deg", "left_deg", "right_deg", "headings_deg"} of ``data`` (Samples with accelerometer,
     gyro and times), or None without them. Left is a turn to port (counter-clockwise seen from above)."""
-    from ..solver.stillness import accel_down, turn_rate, unit
     if data.accel is None or data.gyro is None or data.t is None or len(data) < 3:
         return None
     down = accel_down(data.accel)
@@ -121,7 +125,6 @@ class VehicleRun:
     def observe(self, data, prior, fit=True):
         """New data (all collected so far, in the frame ``prior`` (C, B) is the compensation of);
         ``fit``: fit the envelope too, once the turns are complete."""
-        from ..solver.envelope import fit_envelope
         m = motion(data)
         if m is None:
             return
@@ -222,8 +225,6 @@ class VehicleRun:
         """(the candidates over the envelope, notes), or a Failure: not enough motion, the fit refused.
         The final envelope fit uses every sample, in the raw frame (``prior``: register 23);
         ``onboard``: register 47's solution for the raw field, validated, or None."""
-        from ..solver.envelope import fit_envelope
-        from .choice import Candidate, predicted
         m = motion(raw_data)
         if not complete(m):
             needed = ("{:.0f} deg the same way round or {:.0f} deg each way".format(ONE_WAY_DEG, MIN_EACH_WAY_DEG)
@@ -265,14 +266,12 @@ class VehicleRun:
 
     def verification(self, metrics, rotation_cov):
         """Verification's heading bound over the envelope, for the metrics of fresh data."""
-        from ..solver.envelope import envelope_bound
         return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], rotation_cov,
                               self.solution.envelope, self.reference.dip_deg)
 
     def for_vertical(self, data):
         """(data, gyro verdict) to find the vertical of a vehicle's fresh data with: the lean of its
         turns taken out of the accelerometer, its gyro judged by its turns (``solver.envelope``)."""
-        from ..solver.envelope import without_lean
         if self.solution is None or data.gyro is None:
             return data, None
         return without_lean(data, self.solution.velocity), self.solution.gyro_consistent
@@ -308,10 +307,6 @@ def check_vehicle(samples, reference=None):
     both; without a reference, the field's own median strength and dip stand in); ``envelope`` is
     the report's, ``bound`` a function of the verification metrics giving the heading bound over it.
     Other motion: (samples, None, None, None)."""
-    from ..reference import Reference
-    from ..solver.align import dip_angles
-    from ..solver.envelope import envelope_bound, envelope_seen, fit_envelope, without_lean
-    from ..solver.stillness import accel_down
     m = motion(samples)
     if m is None or m["tilt_deg"] > VEHICLE_MAX_TILT_DEG or not _turned(m):
         return samples, None, None, None

@@ -8,6 +8,7 @@ its options (built from ``options.OPTIONS``), the signals and the exit code. No 
 import logging
 
 from ..errors import ConfigError
+from ..files import atomic_json
 from .clock import make_clock
 from .device import SimulatedVN100
 from .options import from_mapping
@@ -39,5 +40,4 @@ def serve(options, ready, stopped, truth_out=None, on_engine=None):
     finally:
         server.close()
         if truth_out:
-            from ..files import atomic_json
             atomic_json(truth_out, engine.truth_report())

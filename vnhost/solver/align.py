@@ -29,6 +29,7 @@ import numpy as np
 
 from ..geometry import rotation_vector, rotation_vector_of
 from .inertial import vertical as find_vertical
+from .stillness import runs as _runs
 
 MIN_SAMPLES = 20
 MIN_STILL_MOMENTS = 6            # still moments needed where they alone give the vertical
@@ -248,7 +249,6 @@ def _looks(C, B, samples, vert):
         if vert.gyro_consistent and samples.gyro is not None and samples.t is not None:
             rates = np.asarray(samples.gyro, float)[keep]
         return X, down, sigma, t, weight, rates
-    from .stillness import runs as _runs
     looks = []
     for start, end in _runs(vert.still):
         m = samples.mag[start:end].mean(axis=0)

@@ -21,6 +21,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import RejectedError
+from ..files import atomic_write
 
 _SPLIT = re.compile(r"[,;\s]+")
 _NAMES = {"t": "t", "time": "t", "mx": "mx", "my": "my", "mz": "mz", "x": "mx", "y": "my", "z": "mz",
@@ -180,7 +181,6 @@ def write_samples(path, samples, header=None):
     lines += ["# {}: {}\n".format(key, value) for key, value in (header or {}).items()]
     lines.append(",".join(columns) + "\n")
     lines += [",".join(("%.4f" if i == 0 else "%.7g") % v for i, v in enumerate(row)) + "\n" for row in table]
-    from ..files import atomic_write
     atomic_write(path, "".join(lines))   # whole and synced, never half a recording
 
 

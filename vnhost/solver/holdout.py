@@ -13,6 +13,10 @@ the whole record and shared by every fit.
 import numpy as np
 
 from ..errors import VnhostError
+from .data import Samples
+from .fit import fit
+from .inertial import vertical
+from .metrics import compensate
 
 BLOCK_SECONDS = 2.0     # a block: longer than the hand's push (0.2-2 Hz) and the filter's lag correlate
 MIN_BLOCKS = 6          # fewer blocks than this: each fit would miss too much of the record
@@ -25,9 +29,6 @@ def held_out(samples, fit_options=None, gyro_consistent=None):
     """(the field of every sample compensated by a fit of the other blocks: N x 3, NaN where that fit
     was refused; how many blocks), or None where the record is too short or has no times.
     ``gyro_consistent``: what the collection's check of the gyro found."""
-    from .fit import fit
-    from .inertial import vertical
-    from .metrics import compensate
     if samples.t is None or len(samples) < 2:
         return None
     seconds = samples.t - samples.t[0]
@@ -56,7 +57,6 @@ def held_out(samples, fit_options=None, gyro_consistent=None):
 def judged(samples, X):
     """The samples whose held-out field is known, as ``Samples`` of that field (for ``metrics.verify``
     with no C and B), and the share of the record they are."""
-    from .data import Samples
     ok = np.all(np.isfinite(X), axis=1)
     compensated = Samples(X, samples.t, samples.accel, samples.gyro, samples.units, dict(samples.meta), samples.skipped)
     return compensated.subset(ok), float(np.mean(ok)) if len(ok) else 0.0

@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from . import vertical as _vertical
+from .data import Samples
 
 MIN_CHI2 = 16.81             # (b, r) are removed when they stand out of their noise: chi-square, 6 dof, 99 %
 SMOOTH_SECONDS = 0.1         # the gyro is smoothed this much before it is differentiated
@@ -94,7 +95,6 @@ def fit(samples, vert):
 
 def removed(samples, bias, lever):
     """``samples`` with the accelerometer's ``bias`` and the acceleration of ``lever`` taken out."""
-    from .data import Samples
     L = lever_matrix(samples.t, samples.gyro)
     accel = np.asarray(samples.accel, float) - np.asarray(bias, float) - np.einsum("nij,j->ni", L, np.asarray(lever, float))
     return Samples(samples.mag, samples.t, accel, samples.gyro, samples.units, dict(samples.meta), samples.skipped)
@@ -109,7 +109,6 @@ def vertical(samples, gyro_consistent=None, known=None):
     (with the ``gyro`` errors the vertical fitted, for fresh data of the same device), or None."""
     gyro_fit = (known or {}).get("gyro")
     if gyro_fit is not None and samples.gyro is not None:
-        from .data import Samples
         samples = Samples(samples.mag, samples.t, samples.accel, _vertical.corrected(np.asarray(samples.gyro, float),
                           np.asarray(gyro_fit, float)), samples.units, dict(samples.meta), samples.skipped)
     vert = _vertical.vertical(samples, gyro_consistent, fit_gyro=gyro_fit is None)

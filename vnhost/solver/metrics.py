@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from .align import MAG_DIRECTION_NOISE, dip_angles
-from .fit import DEFAULT_DIP_DEG
+from .fit import DEFAULT_DIP_DEG, PREDICTION_SIGMAS, rotation_heading_sigma_deg
 from .inertial import vertical
 
 MAX_NORM_VARIATION_PCT = 1.0     # AN012: "varying by less than 1 %"
@@ -68,7 +68,6 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
     if rotation_cov is not None:
         # what the norm sees (a residual hard and soft iron) and what it cannot (the rotation) are
         # independent errors: their bounds add in quadrature
-        from .fit import PREDICTION_SIGMAS, rotation_heading_sigma_deg
         rotation = PREDICTION_SIGMAS * float(np.max(rotation_heading_sigma_deg(rotation_cov, dip_for_bound)))
         bound = math.hypot(bound, rotation)
     out["heading_error_bound_deg"] = bound
