@@ -250,3 +250,10 @@ def test_a_function_level_import_defers_numpy_or_an_extra():
                 if module in heavy and not extra or not extra and target not in heavy:
                     wrong.append("{}:{}: {}".format(os.path.relpath(path, ROOT), node.lineno, ast.unparse(node)))
     assert not wrong, "function-level imports that defer nothing:\n" + "\n".join(wrong)
+
+
+def test_the_transport_is_the_only_importer_of_pyserial():
+    """``vnhost/port.py`` owns the port; the ``vnsim://`` handler, a pyserial backend, is the one other."""
+    importers = sorted({module for module, path in MODULES.items() for _, source, _ in _imports(module, path)
+                        if source and source.split(".")[0] == "serial"})
+    assert importers == ["vnhost.port", "vnhost.urlhandler.protocol_vnsim"], importers
