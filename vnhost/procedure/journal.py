@@ -12,8 +12,8 @@ the phase ``persist`` and the values applied: a run killed after WNV, or between
 WNV, finds its registers holding them and is recognised as finished (and its WNV completed); a run
 killed in its rollback (``rollback``) after WNV has its old values written to flash again.
 
-The unfinished entries of ended runs are completed by ``recovery.recover`` (``vnhost`` runs it for
-every command that opens a device; ``vnhost recover`` runs it on its own).
+The device is recovered from the unfinished entries of ended runs by ``recovery.recover``
+(``vnhost`` runs it for every command that opens a device; ``vnhost recover`` runs it on its own).
 
 Every WNV vnhost sends is also kept, per serial number, in ``STATE_DIR/flash/<serial>.json``
 (``flash_written``): ``vnhost restore`` of a backup older than vnhost's last WNV on the device puts
@@ -104,7 +104,7 @@ class Entry:
 
     def release(self):
         """The run that wrote this entry has ended without clearing it (the device could not be put
-        back): from now on it is an unfinished entry for the next command to complete."""
+        back): from now on it is an unfinished entry for the next command to recover from."""
         with _ACTIVE_LOCK:
             _ACTIVE.discard(self.path)
 

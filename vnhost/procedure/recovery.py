@@ -1,8 +1,9 @@
 """Putting a device back from outside the run that changed it: ``vnhost restore`` of a backup file
-(``restore_backup``), and the journal's unfinished entries of ended runs (``recover``, each entry
-``finish``-ed), each a ``writeback`` transaction driven by ``runner.run_transaction``.
+(``restore_backup``), and the device recovered from the journal's unfinished entries of ended runs
+(``recover``, each entry by ``recover_entry``), each a ``writeback`` transaction driven by
+``runner.run_transaction``.
 
-``recover(device, state_dir)`` completes the unfinished entries of ended runs for the device's
+``recover(device, state_dir)`` recovers the device from the unfinished entries of ended runs for its
 serial number, newest first (each undoes what its run began): the registers written back with the
 backup's own rules (``writeback.restoring``, register 47 folded into 23 where it cannot be
 written back), and flash with them (WNV) where the run had sent WNV. Entries written on another
@@ -73,8 +74,8 @@ def describe(entry):
         d.get("command"), d.get("pid"), d.get("time"), ended)
 
 
-def finish(device, entry, state=None):
-    """Complete one ended run's entry on ``device``: returns the sentences that say what was done.
+def recover_entry(device, entry, state=None):
+    """Recover the device from one ended run's entry: returns the sentences that say what was done.
 
     Flash is put back too where the run had sent WNV (or was about to): the old values written
     back, then WNV; a run killed once verified, between WNV asked for and its end, has its WNV
@@ -117,7 +118,7 @@ def finish(device, entry, state=None):
 
 
 def recover(device, state=None, port=None):
-    """Complete the unfinished entries of ended runs for this device's serial number.
+    """Recover the device from the unfinished entries of ended runs for its serial number.
 
     ``port`` is what the device was opened as: a new in-process simulator holds nothing an earlier
     process left, and an entry written for one is dropped, since its device ended with it."""
@@ -129,5 +130,5 @@ def recover(device, state=None, port=None):
         if port is not None and in_process(entry.data.get("port")):
             entry.clear()
             continue
-        lines += finish(device, entry, state)
+        lines += recover_entry(device, entry, state)
     return lines
