@@ -174,7 +174,7 @@ def _png_size(path):
 
 def test_plot_renders_a_png_of_a_recording_and_of_kept_reports(tmp_path):
     pytest.importorskip("matplotlib")
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     from vnhost.solver.data import write_samples
     samples, _ = simulate(40, seed=2)
     recording = str(tmp_path / "rec.csv")
@@ -398,7 +398,7 @@ def test_a_signal_raised_while_logging_is_not_swallowed():
 
 def test_calibrate_ended_at_once_refuses_to_solve_and_restores(tmp_path):
     from vnhost.device import Device
-    from vnhost.procedure.machine import Options
+    from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import calibrate
 
     class EnterAtOnce:

@@ -17,6 +17,7 @@ import logging
 import os
 import sys
 
+from .errors import Interrupted
 from .width import columns, wrap
 
 #: syslog priorities as journald reads them from a line's "<N>" prefix (sd-daemon(3))
@@ -80,7 +81,6 @@ class Handler(logging.StreamHandler):
     logging would otherwise swallow one raised while a line is being written."""
 
     def handleError(self, record):
-        from .errors import Interrupted
         if isinstance(sys.exc_info()[1], Interrupted):
             raise sys.exc_info()[1]
         super().handleError(record)

@@ -12,6 +12,9 @@ import numpy as np
 
 from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError
 from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
+from ..solver.coverage import MIN_SWEEP_DEG, coverage, sweep_deg
+from ..solver.fit import planar_offsets
+from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
 from .backup import same
 from .choice import choose
 from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
@@ -34,7 +37,6 @@ class Closing:
         return to_raw(self.saved[MagCompensation], C, B)
 
     def _solve(self, now, reg47):
-        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
         self._enter("solve", now)
         data = self.collection_data = self._arrays()
         raw_data = self.collected = self._raw_samples(data)
@@ -84,7 +86,6 @@ class Closing:
         return self._done(now)
 
     def _offsets_only(self, now, raw_data):
-        from ..solver.fit import planar_offsets
         reg23 = self.saved[MagCompensation]
         C, B = planar_offsets(raw_data, np.array(reg23.C), np.array(reg23.B))
         self.solution, self.source = (C, B), "host-offsets"
@@ -133,7 +134,6 @@ class Closing:
         """Where the device was not turned after collection: the host's solution judged on the collection
         itself, each block judged by a fit of the others (``solver.holdout``), by the same tests as fresh
         data; None where that cannot be done (another source chosen, too short a record)."""
-        from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
         data = self.collection_data
         if data is None or self.source != "host" or self.options.dry_run:
             return None
@@ -155,7 +155,6 @@ class Closing:
         return v
 
     def _grow_verify_coverage(self, X):
-        from ..solver.coverage import coverage
         cov = coverage(X, np.zeros(3))
         cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
         self.coverage = cov

@@ -24,6 +24,8 @@ import numpy as np
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..registers import MagCompensation
+from ..solver.align import refusal
+from ..solver.fit import PlanarMotion
 from .choice import alignment_report, candidates, uncertain
 from .collection import completeness, enough, held_still, hopeless
 from .contract import Failure
@@ -65,8 +67,6 @@ class Sphere:
         m._quick_fit(final=True)
 
     def solve(self, m, now, raw_data):
-        from ..solver.align import refusal
-        from ..solver.fit import PlanarMotion
         if m.host is None:
             # one observability test for every source: what the host fit cannot support, the on-board
             # solution is not taken from either

@@ -14,6 +14,7 @@ from ..errors import NoDeviceError, ProtocolError
 from ..reference import STRENGTH_RANGE
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, firmware_generation)
+from ..solver.data import Samples, regular_times
 from .choice import alignment_report
 from .collection import Collected, gyro_verdict, held_still, quick_fit, still_advice
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
@@ -177,7 +178,6 @@ class Collecting:
 
     def _arrays(self):
         """The samples taken so far as ``Samples`` (times made regular at the output's rate)."""
-        from ..solver.data import Samples, regular_times
         t = regular_times([s[0] for s in self.samples], self.stream_rate())
         mag = np.array([s[1] for s in self.samples], float)
         accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None
