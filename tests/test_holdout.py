@@ -36,7 +36,7 @@ def test_held_still_after_turning_and_not_during_a_pause():
 def test_held_out_blocks_judge_a_solution_as_fresh_data_would():
     samples, _ = simulate(30, seed=2, hand_accel=0.3)
     X, blocks = held_out(samples)
-    assert blocks == 15
+    assert blocks >= 15        # 2 s each, shorter where the tumble turned more than a quarter revolution in 2 s
     part, share = judged(samples, X)
     assert share == 1.0
     m = verify(part)

@@ -68,8 +68,8 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
     problems = []
     judged = verdict(m, max_norm_variation, max_dip_spread)
     if not judged.norm_ok:
-        problems.append("the norm varies by {:.2f} % (half-range), limit {} %".format(
-            m["norm_half_range_pct"], max_norm_variation))
+        problems.append("the norm varies by {:.2f} % (half-range net of the magnetometer's noise), limit {} %".format(
+            m["norm_half_range_net_pct"], max_norm_variation))
     if not judged.dip_ok:
         problems.append("the dip angle spreads by {:.2f} deg, limit {} deg".format(m["dip_spread_deg"], max_dip_spread))
     if problems:

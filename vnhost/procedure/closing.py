@@ -197,11 +197,12 @@ class Closing:
         """Where the device was not turned after collection: the host's solution judged on the collection
         itself, each block judged by a fit of the others (``solver.holdout``), by the same tests as fresh
         data; None where that cannot be done (another source chosen, too short a record)."""
-        from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
+        from ..solver.holdout import BLOCK_SECONDS, BLOCK_TURN_DEG, MIN_JUDGED, held_out, judged
         data = self.collection_data
         if data is None or self.source != "host" or self.options.dry_run:
             return None
-        found = held_out(data, gyro_consistent=(self.alignment or {}).get("gyro_consistent"))
+        found = held_out(data, gyro_consistent=(self.alignment or {}).get("gyro_consistent"),
+                         max_predicted=self.options.max_predicted)
         if found is None:
             return None
         part, share = judged(data, found[0])
@@ -210,12 +211,13 @@ class Closing:
         v = self._verification(part)
         if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT:    # what could be judged covers too little of the sphere
             return None
-        v["held_out"] = {"blocks": found[1], "block_seconds": BLOCK_SECONDS, "judged_pct": 100.0 * share,
-                         "fresh_grid_filled_pct": fresh_grid}
+        v["held_out"] = {"blocks": found[1], "block_seconds": BLOCK_SECONDS, "block_turn_deg": BLOCK_TURN_DEG,
+                         "judged_pct": 100.0 * share, "fresh_grid_filled_pct": fresh_grid}
         self.notes.append("the device was not turned after collection ({:.0f} % of the sphere in the fresh data): "
-                          "verified instead on the collection's own data, each block of {:.0f} s judged by a fit "
-                          "without it ({} blocks; {:.0f} % of the samples judged, the rest in blocks the others "
-                          "cannot fit without)".format(fresh_grid, BLOCK_SECONDS, found[1], 100.0 * share))
+                          "verified instead on the collection's own data, each block of {:.0f} s (or {:.0f} deg of "
+                          "turning) judged by a fit without it ({} blocks; {:.0f} % of the samples judged, the rest "
+                          "in blocks the others cannot fit without)".format(fresh_grid, BLOCK_SECONDS, BLOCK_TURN_DEG,
+                                                                            found[1], 100.0 * share))
         return v
 
     def _grow_verify_coverage(self, X):

@@ -46,9 +46,9 @@ def implausible(C, B, raw=None):
 
 
 def verdict(metrics, max_norm_variation, max_dip_spread):
-    """The pass rule for ``metrics`` (``solver.metrics.verify``'s): the norm's half-range under
-    ``max_norm_variation`` percent, and the dip's spread, where it was judged, under ``max_dip_spread``."""
-    norm_ok = metrics["norm_half_range_pct"] < max_norm_variation
+    """The pass rule for ``metrics`` (``solver.metrics.verify``'s): the norm's half-range, net of the
+    magnetometer's noise, under ``max_norm_variation`` percent, and the dip's spread, where it was judged, under ``max_dip_spread``."""
+    norm_ok = metrics.get("norm_half_range_net_pct", metrics["norm_half_range_pct"]) < max_norm_variation
     dip_ok = metrics["dip_spread_deg"] is None or metrics["dip_spread_deg"] < max_dip_spread
     return Verdict(bool(norm_ok), bool(dip_ok), bool(norm_ok and dip_ok))
 
@@ -72,6 +72,7 @@ def verification(data, C, B, options, rotation_cov=None, gyro_consistent=None, p
     needed = 0.0 if planar else MIN_VERIFY_GRID_PCT
     v = verdict(m, options.max_norm_variation, options.max_dip_spread)
     return {"norm_std_pct": m["norm_std_pct"], "norm_half_range_pct": m["norm_half_range_pct"],
+            "norm_half_range_net_pct": m["norm_half_range_net_pct"], "norm_noise_pct": m["norm_noise_pct"],
             "samples": m["samples"], "dip_deg": m["dip_deg"], "dip_spread_deg": m["dip_spread_deg"],
             "dip_noise_deg": m["dip_noise_deg"], "dip_samples": m["dip_samples"],
             "heading_error_bound_deg": m["heading_error_bound_deg"], "grid_filled_pct": grid,
@@ -83,10 +84,12 @@ def failed_words(v, options):
     judged = verdict(v, options.max_norm_variation, options.max_dip_spread)
     words = []
     if not judged.norm_ok:
-        words.append("the norm of the compensated field varies by {:.2f} % (half-range, limit {} %) over {} fresh "
-                     "samples: the field is not uniform where the device is (steel nearby) or changed during the "
-                     "run (a motor, a heater)".format(v["norm_half_range_pct"], options.max_norm_variation,
-                                                      v["samples"]))
+        words.append("the norm of the compensated field varies by {:.2f} % (half-range net of the magnetometer's "
+                     "noise, {:.2f} % a sample; limit {} %) over {} fresh samples: the field is not uniform where the "
+                     "device is (steel nearby) or changed during the run (a motor, a heater)".format(
+                         v.get("norm_half_range_net_pct", v["norm_half_range_pct"]), v.get("norm_noise_pct") or 0.0,
+                         options.max_norm_variation,
+                         v["samples"]))
     if not judged.dip_ok:
         words.append("the dip angle spreads by {:.2f} deg net of the vertical's own error ({:.2f} deg; limit {} deg) "
                      "over {} samples: the field's direction against gravity changes with attitude (a rotation the "

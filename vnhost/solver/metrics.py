@@ -1,7 +1,11 @@
 """Verification metrics for any data, as it is or after a solution: AN012's norm test and more.
 
 - the norm's 1-sigma spread and its half-range between the 0.5 and 99.5 percentiles, both in
-  percent of the median norm;
+  percent of the median norm; the half-range AN012's test judges is net of the magnetometer's own
+  white noise (seen in the norm's sample-to-sample scatter), as the dip's spread is net of the
+  vertical's: at 1 mG of noise per sample (the VN-100's 140 uG/rtHz) in a 0.3 G field the noise
+  alone spans 0.9 % between those percentiles, and it is no residual hard or soft iron, which the
+  test is for (the heading bound still takes the whole half-range, noise counted as if residual);
 - with accelerometer data, the dip angle between the field and the vertical, and its spread: the
   norm cannot see a rotation error, the dip can;
 - the heading error bound those imply (first order in the residual): a residual hard iron of e*R
@@ -18,6 +22,18 @@ from .fit import DEFAULT_DIP_DEG
 from .inertial import vertical
 
 MAX_NORM_VARIATION_PCT = 1.0     # AN012: "varying by less than 1 %"
+NOISE_PERCENTILE_SIGMAS = 2.576  # half the span between a Gaussian's 0.5 and 99.5 percentiles, in sigmas
+
+
+def norm_noise(norms):
+    """The 1-sigma white noise of a series of norms, from its sample-to-sample differences (robust:
+    the median absolute difference): a residual hard or soft iron changes the norm with attitude,
+    a little from one sample to the next; the noise changes it wholly. A filtered output whose
+    neighbours are correlated shows less than its noise: less is taken out, never more."""
+    step = np.diff(np.asarray(norms, float))
+    if len(step) < 2:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(step - np.median(step))) / math.sqrt(2.0))
 
 
 def compensate(X, C, B):
@@ -44,11 +60,16 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
     norms = np.linalg.norm(X, axis=1)
     median = float(np.median(norms))
     lo, hi = np.percentile(norms, [0.5, 99.5])
+    half_range = 100.0 * (hi - lo) / 2.0 / median
+    noise = 100.0 * norm_noise(norms) / median
     out = {
         "samples": int(len(X)),
         "norm_median": median,
         "norm_std_pct": float(100.0 * np.std(norms) / median),
-        "norm_half_range_pct": float(100.0 * (hi - lo) / 2.0 / median),
+        "norm_half_range_pct": float(half_range),
+        "norm_noise_pct": float(noise),
+        "norm_half_range_net_pct": float(math.sqrt(max(half_range ** 2 - (NOISE_PERCENTILE_SIGMAS * noise) ** 2,
+                                                       0.0))),
         "dip_deg": None, "dip_spread_deg": None, "dip_noise_deg": None, "dip_samples": 0, "vertical": None,
     }
     dip_for_bound = DEFAULT_DIP_DEG
@@ -73,5 +94,5 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
         bound = math.hypot(bound, rotation)
     out["heading_error_bound_deg"] = bound
     out["max_norm_variation_pct"] = max_norm_variation
-    out["an012_pass"] = bool(out["norm_half_range_pct"] < max_norm_variation)
+    out["an012_pass"] = bool(out["norm_half_range_net_pct"] < max_norm_variation)
     return out

@@ -36,9 +36,14 @@ GYRO_CHECK_SIGMAS = 3.0         # a fault stands this many sigma out of GYRO_CON
 GYRO_CHECK_TURN_DEG = 60.0      # windows as long as the vertical needs to turn this far in most of them
                                 # (a hand's push of 1 m/s^2 tilts the accelerometer's vertical by ~6 deg) ...
 GYRO_CHECK_MAX_SECONDS = 4.0    # ... but no longer (a gyro bias of 0.01 rad/s turns it 2 deg in that time)
+GYRO_MOVING_DEG = 10.0          # a window whose vertical turned less than this did not turn: a hand's push of
+                                # 1 m/s^2 tilts the accelerometer's vertical by ~6 deg, and a turn about the
+                                # vertical itself (a third of AN012's revolutions) does not turn it at all
 GYRO_CHECK_WINDOWS = 256        # at most this many windows are judged (evenly spread over the record)
 OVERLAP = 4                     # a window starts every 1 / OVERLAP of a window's length
 MIN_CHECK_WINDOWS = 6           # fewer separate windows than this that turned: the check cannot judge
+SHORTER_WINDOWS = 2             # ... at that length: windows halved up to this many times (a quarter of the
+                                # length still turns GYRO_CHECK_TURN_DEG / 3 where most turned the whole)
 JACKKNIFE_BLOCKS = 10           # the scale's sigma from leaving out each of this many stretches in turn
 GYRO_CHECK_OUTLIER = 4.0        # a window misfit this many times the typical one is left out (a knock)
 ACCEL_NOISE_FLOOR = 0.001       # radians of tilt: no vertical is known better than this
@@ -124,13 +129,19 @@ def tilt_noise(accel, step):
 
 
 def _lag(d, n, step):
-    """Samples per window: doubled until most windows (three in four) see the vertical turn
-    GYRO_CHECK_TURN_DEG, at most GYRO_CHECK_MAX_SECONDS, with MIN_CHECK_WINDOWS windows; 0: too few samples."""
+    """Samples per window: doubled until most of the windows that turn at all (three in four of those
+    past GYRO_MOVING_DEG) see the vertical turn GYRO_CHECK_TURN_DEG, at most GYRO_CHECK_MAX_SECONDS,
+    with MIN_CHECK_WINDOWS windows; 0: too few samples. Only the windows that turn decide: AN012's
+    revolutions are held still between them and a third of them turn about the vertical, so a
+    percentile over every window would grow the windows past a whole revolution at 150 deg/s (where
+    the vertical comes back to where it was and the check sees nothing)."""
     longest = min(max(1, int(GYRO_CHECK_MAX_SECONDS / step)), (n - 1) // MIN_CHECK_WINDOWS)
     lag = 1
     while lag <= longest:
         angle = np.degrees(np.arccos(np.clip(np.sum(d[lag:] * d[:-lag], axis=1), -1, 1)))
-        if np.percentile(angle, 75) >= GYRO_CHECK_TURN_DEG or 2 * lag > longest:
+        moving = angle[angle > GYRO_MOVING_DEG]
+        if (len(moving) >= MIN_CHECK_WINDOWS * lag and np.percentile(moving, 75) >= GYRO_CHECK_TURN_DEG) or \
+                2 * lag > longest:
             return lag
         lag *= 2
     return 0
@@ -164,8 +175,9 @@ def check_gyro(t, accel, gyro):
     information and weigh nothing. Each window is weighted by the accelerometer's tilt noise at its
     two ends (``tilt_noise``). s is found over a grid of gains of both signs from 0.005 to 100
     (every fault is on it) on a subset of the windows, then refined on all of them. Windows start
-    every quarter of their length; s's sigma is the jackknife's over blocks of them, and ``windows``
-    is the number of separate windows' worth that turned."""
+    every quarter of their length (halved while too few of them turned: ``SHORTER_WINDOWS``); s's
+    sigma is the jackknife's over blocks of them, and ``windows`` is the number of separate windows'
+    worth that turned."""
     t = np.asarray(t, float)
     d = accel_down(accel)
     n = len(d)
@@ -176,16 +188,31 @@ def check_gyro(t, accel, gyro):
     lag = _lag(d, n, step)
     if lag < 1:
         return none
+    trap, con = increments(t, gyro)
+    noise = tilt_noise(accel, step)
+    check = none
+    for _ in range(SHORTER_WINDOWS + 1):
+        # too few separate windows turned (AN012's two revolutions that turn the vertical, fast: a few
+        # seconds of turning in all): windows half as long, as many again, each still turning
+        check = _check_at(lag, d, trap, con, noise)
+        if check.scale is not None or lag < 2:
+            return check
+        lag //= 2
+    return check
+
+
+def _check_at(lag, d, trap, con, noise):
+    """``check_gyro`` with windows of ``lag`` sample intervals."""
+    n = len(d)
+    none = GyroCheck(None, None, 0, None)
     moved = np.sum(d[lag:] * d[:-lag], axis=1) < math.cos(math.radians(GYRO_CHECK_TURN_DEG) / 3)
     if np.sum(moved) < MIN_CHECK_WINDOWS * lag:     # the vertical hardly turned: nothing to judge by
         return none
-    trap, con = increments(t, gyro)
     stride = max(1, lag // OVERLAP)
     starts = np.arange(0, n - lag, stride)
     if len(starts) > GYRO_CHECK_WINDOWS:
         starts = starts[np.unique(np.linspace(0, len(starts) - 1, GYRO_CHECK_WINDOWS).round().astype(int))]
     spacing = max(1.0, float(np.median(np.diff(starts)))) if len(starts) > 1 else float(lag)
-    noise = tilt_noise(accel, step)
     weight = 1.0 / (noise[starts] ** 2 + noise[starts + lag] ** 2)
     keep = np.ones(len(starts), bool)
     coarse = np.unique(np.linspace(0, len(starts) - 1, min(len(starts), 32)).round().astype(int))
