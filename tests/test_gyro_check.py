@@ -65,6 +65,23 @@ def _rate_axes(seconds, dps):
     return out
 
 
+def _rate_axes_held(dps, slot=10.0, after=8.0, seen=0.6):
+    """AN012 as the note has it: each revolution in a slot of ``slot`` seconds, held still for the rest
+    of it, and held after the third for ``after`` seconds; only the last ``seen`` of the first
+    revolution is recorded (it began before the host connected)."""
+    one = _rate_axes(3 * 2 * 360.0 / dps, dps)          # three revolutions back to back
+    turn = len(one) // 3
+    per_slot = int(slot * RATE * SUBSTEPS)
+    parts = []
+    for k in range(3):
+        rev = one[k * turn:(k + 1) * turn]
+        if k == 0:
+            rev = rev[int((1 - seen) * len(rev)):]
+        parts += [rev, np.zeros((max(0, per_slot - turn), 3))]
+    parts.append(np.zeros((int(after * RATE * SUBSTEPS), 3)))
+    return np.concatenate(parts)
+
+
 def record(rate, seed, hand=0.0, scale=(0.0, 0.0, 0.0), misalign_deg=0.0, bias=(0.0, 0.0, 0.0),
            fault=None, gyro_noise=0.002, accel_noise=0.01, pauses=0.0):
     """(t, accel, gyro, true down) at RATE from the body rate ``rate`` (rad/s at the substeps)."""
@@ -115,6 +132,8 @@ CONSISTENT = [
     ("axes 72", lambda: _rate_axes(35, 72), {"hand": 0.3}),
     ("axes 150", lambda: _rate_axes(20, 150), {"hand": 0.3}),
     ("axes 72 hand 1.0", lambda: _rate_axes(35, 72), {"hand": 1.0}),
+    ("axes 145 held", lambda: _rate_axes_held(145), {"hand": 0.5}),
+    ("axes 30 held", lambda: _rate_axes_held(30, slot=25.0), {"hand": 0.5}),
 ]
 MEMS = {"scale": (0.015, -0.02, 0.01), "misalign_deg": 1.0, "bias": (0.005, -0.004, 0.006)}
 
@@ -129,9 +148,10 @@ def test_a_consistent_gyro_is_never_called_a_fault(name, rate, options):
 
 @pytest.mark.parametrize("fault, expected", [("sign", -1.0), ("deg", 1 / math.degrees(1.0)), (1.12, 1 / 1.12),
                                              (0.88, 1 / 0.88)])
-@pytest.mark.parametrize("motion", ["tumble", "axes"])
+@pytest.mark.parametrize("motion", ["tumble", "axes", "axes held"])
 def test_a_wrong_sign_unit_or_time_base_is_caught_with_its_scale(fault, expected, motion):
-    rate = _rate_tumble(np.random.RandomState(6), 30, 90) if motion == "tumble" else _rate_axes(35, 72)
+    rate = _rate_tumble(np.random.RandomState(6), 30, 90) if motion == "tumble" else \
+        _rate_axes(35, 72) if motion == "axes" else _rate_axes_held(145)
     t, accel, gyro, _ = record(rate, seed=7, hand=0.3, fault=fault, **MEMS)
     check = check_gyro(t, accel, gyro)
     assert check.consistent is False, check

@@ -100,3 +100,29 @@ def test_a_carried_gyro_verdict_without_a_scale_is_no_crash():
         alignment = {"vertical": {"gyro_consistent": False, "gyro_scale": None, "still_moments": 0}}
     assert gyro_hopeless(Collected(Host(), None, 6.7, 22.0, Options(), None)) is None
     assert still_advice(None, math.inf, True, False) == (None, False)
+
+
+def test_the_norm_test_is_net_of_the_magnetometers_own_noise():
+    from vnhost.solver.data import Samples
+    rng = np.random.RandomState(3)
+    s = np.linspace(0.0, 1.0, 2000)                  # a spiral over the sphere, turned as a hand turns it
+    theta, phi = np.arccos(1.0 - 2.0 * s), 40.0 * math.pi * s
+    U = np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+    noise = rng.normal(0, 0.001, (2000, 3))          # 1 mG a sample (the VN-100's 140 uG/rtHz at 50 Hz)
+    weak = verify(Samples(0.25 * U + noise, None))   # a 0.25 G field: the noise alone spans about 1 %
+    assert weak["norm_half_range_pct"] > 0.9 and weak["norm_noise_pct"] == pytest.approx(0.4, rel=0.15)
+    assert weak["norm_half_range_net_pct"] < 0.3 and weak["an012_pass"]
+    # a residual hard iron of 1.5 % of the field is no noise: the net half-range still sees it
+    shifted = verify(Samples(0.25 * U + [0.00375, 0, 0] + noise, None))
+    assert shifted["norm_half_range_net_pct"] > 1.0 and not shifted["an012_pass"]
+
+
+def test_held_out_blocks_end_after_a_quarter_revolution_where_the_device_turns_fast():
+    from vnhost.solver.data import Samples
+    from vnhost.solver.holdout import BLOCK_SECONDS, BLOCK_TURN_DEG, blocks_passed
+    t = np.arange(0, 20, 0.025)
+    gyro = np.zeros((len(t), 3))
+    gyro[t < 5, 0] = math.radians(150.0)             # 750 deg in 5 s, then held 15 s
+    passed = blocks_passed(Samples(np.ones((len(t), 3)), t, None, gyro))
+    assert passed[t < 5][-1] == pytest.approx(750.0 / BLOCK_TURN_DEG, rel=0.02)
+    assert passed[-1] - passed[t < 5][-1] == pytest.approx(15.0 / BLOCK_SECONDS, rel=0.02)

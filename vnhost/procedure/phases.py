@@ -130,8 +130,11 @@ class Collecting:
         else:
             done_now = enough(self.coverage, self.predicted, elapsed, wait_for_onboard, self.reg47_history, now)
         limit = self.vehicle.time_limit(self.options.timeout)   # a vehicle's is longer (procedure.vehicle)
+        # held still ends collection only with data that support a fit: what the quick fit refused (one
+        # revolution about the vertical seen of AN012's three, begun before the host connected) more
+        # motion may still mend, as a person keeps turning; the time limit is for that
         held = not (done_now or self.vehicle.active or wait_for_onboard) and elapsed >= MIN_HOST_SECONDS and \
-            self._held()
+            self.host is not None and self._held()
         if answer == "enter" or elapsed >= limit or done_now or held:
             if held:
                 self.notes.append("collection ended after {:.0f} s: the device was held still for {:.0f} s after "
