@@ -23,15 +23,25 @@ from .inertial import vertical
 
 MAX_NORM_VARIATION_PCT = 1.0     # AN012: "varying by less than 1 %"
 NOISE_PERCENTILE_SIGMAS = 2.576  # half the span between a Gaussian's 0.5 and 99.5 percentiles, in sigmas
+NOISE_PAIR_DEG = 5.0             # neighbours this close in direction show the noise: a residual hard or soft iron
+                                 # whose norm ripples by +-e changes it by at most e sin(5 deg) = 0.09 e between them
+MIN_NOISE_PAIRS = 30             # fewer such neighbours (a sparse log): no noise is taken out
 
 
-def norm_noise(norms):
-    """The 1-sigma white noise of a series of norms, from its sample-to-sample differences (robust:
-    the median absolute difference): a residual hard or soft iron changes the norm with attitude,
-    a little from one sample to the next; the noise changes it wholly. A filtered output whose
-    neighbours are correlated shows less than its noise: less is taken out, never more."""
-    step = np.diff(np.asarray(norms, float))
-    if len(step) < 2:
+def norm_noise(X):
+    """The 1-sigma white noise of the norms of the field ``X`` (N x 3, in time order), from the
+    differences between neighbouring samples close in direction (NOISE_PAIR_DEG; robust: the
+    median absolute difference): a residual hard or soft iron changes the norm with attitude, a
+    little between them; the noise changes it wholly. A filtered output whose neighbours are
+    correlated shows less than its noise: less is taken out, never more."""
+    X = np.asarray(X, float)
+    norms = np.linalg.norm(X, axis=1)
+    if len(X) < MIN_NOISE_PAIRS + 1:
+        return 0.0
+    U = X / np.maximum(norms, 1e-300)[:, None]
+    close = np.sum(U[1:] * U[:-1], axis=1) > math.cos(math.radians(NOISE_PAIR_DEG))
+    step = np.diff(norms)[close]
+    if len(step) < MIN_NOISE_PAIRS:
         return 0.0
     return float(1.4826 * np.median(np.abs(step - np.median(step))) / math.sqrt(2.0))
 
@@ -61,7 +71,7 @@ def verify(samples, C=None, B=None, max_norm_variation=MAX_NORM_VARIATION_PCT, r
     median = float(np.median(norms))
     lo, hi = np.percentile(norms, [0.5, 99.5])
     half_range = 100.0 * (hi - lo) / 2.0 / median
-    noise = 100.0 * norm_noise(norms) / median
+    noise = 100.0 * norm_noise(X) / median
     out = {
         "samples": int(len(X)),
         "norm_median": median,
