@@ -47,7 +47,8 @@ def implausible(C, B, raw=None):
 
 def verdict(metrics, max_norm_variation, max_dip_spread):
     """The pass rule for ``metrics`` (``solver.metrics.verify``'s): the norm's half-range, net of the
-    magnetometer's noise, under ``max_norm_variation`` percent, and the dip's spread, where it was judged, under ``max_dip_spread``."""
+    magnetometer's noise, under ``max_norm_variation`` percent, and the dip's spread, where it was
+    judged, under ``max_dip_spread``."""
     norm_ok = metrics.get("norm_half_range_net_pct", metrics["norm_half_range_pct"]) < max_norm_variation
     dip_ok = metrics["dip_spread_deg"] is None or metrics["dip_spread_deg"] < max_dip_spread
     return Verdict(bool(norm_ok), bool(dip_ok), bool(norm_ok and dip_ok))
@@ -88,8 +89,7 @@ def failed_words(v, options):
                      "noise, {:.2f} % a sample; limit {} %) over {} fresh samples: the field is not uniform where the "
                      "device is (steel nearby) or changed during the run (a motor, a heater)".format(
                          v.get("norm_half_range_net_pct", v["norm_half_range_pct"]), v.get("norm_noise_pct") or 0.0,
-                         options.max_norm_variation,
-                         v["samples"]))
+                         options.max_norm_variation, v["samples"]))
     if not judged.dip_ok:
         words.append("the dip angle spreads by {:.2f} deg net of the vertical's own error ({:.2f} deg; limit {} deg) "
                      "over {} samples: the field's direction against gravity changes with attitude (a rotation the "

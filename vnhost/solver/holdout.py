@@ -3,11 +3,11 @@
 Verification judges a solution on fresh data. Where there are none (AN012's three revolutions,
 after which the device is held: nothing turned after collection), the record itself can still be
 judged honestly: cut into blocks of BLOCK_SECONDS (longer than the hand's push stays correlated,
-so a block's errors are its own) or BLOCK_TURN_DEG of turning where that is shorter, each block is compensated by a fit of all the others. What the
-norm and dip tests then see is what a solution does on data it was not fitted to, as on fresh
-data; a fit that followed the noise of its own samples does not pass for a good one. The vertical
-is the accelerometer's and gyro's, which the magnetometer's fit does not touch: found once over
-the whole record and shared by every fit.
+so a block's errors are its own), or of BLOCK_TURN_DEG of turning where that is shorter, each block
+is compensated by a fit of all the others. What the norm and dip tests then see is what a solution
+does on data it was not fitted to, as on fresh data; a fit that followed the noise of its own
+samples does not pass for a good one. The vertical is the accelerometer's and gyro's, which the
+magnetometer's fit does not touch: found once over the whole record and shared by every fit.
 """
 
 import numpy as np

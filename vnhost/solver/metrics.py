@@ -2,7 +2,7 @@
 
 - the norm's 1-sigma spread and its half-range between the 0.5 and 99.5 percentiles, both in
   percent of the median norm; the half-range AN012's test judges is net of the magnetometer's own
-  white noise (seen in the norm's sample-to-sample scatter), as the dip's spread is net of the
+  white noise (seen between neighbouring samples close in direction), as the dip's spread is net of the
   vertical's: at 1 mG of noise per sample (the VN-100's 140 uG/rtHz) in a 0.3 G field the noise
   alone spans 0.9 % between those percentiles, and it is no residual hard or soft iron, which the
   test is for (the heading bound still takes the whole half-range, noise counted as if residual);
