@@ -14,7 +14,7 @@ from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError
 from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
 from ..solver.coverage import MIN_SWEEP_DEG, coverage, sweep_deg
 from ..solver.fit import planar_offsets
-from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
+from ..solver.holdout import BLOCK_SECONDS, BLOCK_TURN_DEG, MIN_JUDGED, held_out, judged
 from .backup import same
 from .choice import choose
 from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
@@ -137,7 +137,8 @@ class Closing:
         data = self.collection_data
         if data is None or self.source != "host" or self.options.dry_run:
             return None
-        found = held_out(data, gyro_consistent=(self.alignment or {}).get("gyro_consistent"))
+        found = held_out(data, gyro_consistent=(self.alignment or {}).get("gyro_consistent"),
+                         max_predicted=self.options.max_predicted)
         if found is None:
             return None
         part, share = judged(data, found[0])
@@ -146,12 +147,13 @@ class Closing:
         v = self._verification(part)
         if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT:    # what could be judged covers too little of the sphere
             return None
-        v["held_out"] = {"blocks": found[1], "block_seconds": BLOCK_SECONDS, "judged_pct": 100.0 * share,
-                         "fresh_grid_filled_pct": fresh_grid}
+        v["held_out"] = {"blocks": found[1], "block_seconds": BLOCK_SECONDS, "block_turn_deg": BLOCK_TURN_DEG,
+                         "judged_pct": 100.0 * share, "fresh_grid_filled_pct": fresh_grid}
         self.notes.append("the device was not turned after collection ({:.0f} % of the sphere in the fresh data): "
-                          "verified instead on the collection's own data, each block of {:.0f} s judged by a fit "
-                          "without it ({} blocks; {:.0f} % of the samples judged, the rest in blocks the others "
-                          "cannot fit without)".format(fresh_grid, BLOCK_SECONDS, found[1], 100.0 * share))
+                          "verified instead on the collection's own data, each block of {:.0f} s (or {:.0f} deg of "
+                          "turning) judged by a fit without it ({} blocks; {:.0f} % of the samples judged, the rest "
+                          "in blocks the others cannot fit without)".format(fresh_grid, BLOCK_SECONDS, BLOCK_TURN_DEG,
+                                                                            found[1], 100.0 * share))
         return v
 
     def _grow_verify_coverage(self, X):

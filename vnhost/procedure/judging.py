@@ -50,7 +50,11 @@ class Sphere:
                           # terminal, as every early refusal, the person is told and the run goes on)
         else:
             done = enough(m.coverage, m.predicted, elapsed, _wait_for_onboard(m), m.reg47_history, now)
-        held = not (done or _wait_for_onboard(m)) and elapsed >= MIN_HOST_SECONDS and m._held()
+        # held still ends collection only with data that support a fit: what the quick fit refused (one
+        # revolution about the vertical seen of AN012's three, begun before the host connected) more
+        # motion may still mend, as a person keeps turning; the time limit is for that
+        held = not (done or _wait_for_onboard(m)) and elapsed >= MIN_HOST_SECONDS and m.host is not None and \
+            m._held()
         return done, held
 
     def time_limit(self, m):
