@@ -273,3 +273,32 @@ def test_a_car_without_the_field_is_refused_early_naming_what_a_driver_can_give(
     assert report["status"] == "failed" and "nothing was applied" in words and not report["applied"]
     assert "--field-strength" in words and "--allow-offsets-only" in words and "about its X or Y" not in words
     assert report["phase_seconds"]["collect"] < 30      # refused after 20 s, not at the 120 s time limit
+
+
+def test_the_hulls_yaw_off_its_course_is_the_rate_faster_than_the_course_integrated():
+    # a wave's yaw of 0.03 rad at 8.3 s on a steady 12 deg/s turn: the course turns steadily, the hull yaws about it
+    from vnhost.solver.lean import rates, yaw_off_course
+    t = np.arange(0.0, 120.0, 0.05)
+    w = 2 * np.pi / 8.3
+    rate = np.radians(12.0) + 0.03 * w * np.cos(w * t)
+    down = np.tile([0.0, 0.0, 1.0], (len(t), 1))
+    slow, quick = rates(t, np.column_stack([np.zeros_like(t), np.zeros_like(t), rate]), down)
+    assert np.max(np.abs(slow[300:-300] - np.radians(12.0))) < 0.003 * w   # the wave's yaw is not the course's
+    off = yaw_off_course(t, slow + quick, slow)
+    assert np.max(np.abs(off[300:-300] - 0.03 * np.sin(w * t[300:-300]))) < 0.005
+
+
+def test_the_leans_uncertainty_is_in_the_prediction(monkeypatch):
+    # circling one way the lean is constant in the sensor frame, as a tilt of the magnetometer is: what the lean
+    # fit leaves unknown of it (and of the accelerometer's bias) must reach the prediction. Before it was carried
+    # through the fit: the lean's covariance x 0.01 or x 100 gave the same prediction (0.77, 0.78 deg, boat 3 kn)
+    import vnhost.solver.envelope as envelope
+    _, data = recorded("car", 60.0, seed=1, rate=20.0, turns="right", turn_rate=20, speed_mps=3.0)
+    found = envelope.fit_lean(data)
+    predicted = []
+    for scale in (1.0, 25.0):
+        lean = found.perturbed(np.zeros(4))
+        lean.nuisance = found.nuisance * scale
+        monkeypatch.setattr(envelope, "fit_lean", lambda samples, lean=lean: lean)
+        predicted.append(fit_envelope(data, REFERENCE).predicted_heading_error_deg)
+    assert predicted[1] > 1.5 * predicted[0], predicted

@@ -28,6 +28,7 @@ Headings at attitudes outside the envelope are not covered. The vertical's error
 ``correlation_seconds``: each sample's share of it is counted once per correlation time.
 """
 
+import copy
 import functools
 import math
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ import numpy as np
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..geometry import matrix_from_ypr
-from .lean import Lean, fit_lean
+from .lean import GRAVITY, Lean, fit_lean
 from .fit import DEFAULT_DIP_DEG, MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
 from . import envelope_model as model
 from .data import Samples
@@ -191,10 +192,8 @@ def _levelled_information(lean, Q):
     return np.linalg.inv(cov + 1e-12 * np.eye(2))
 
 
-def _fit(samples, vert, reference, C0, B0, B_seed, lean=None):
-    """One envelope fit with a given vertical: (C, B, H, held, supported, dilution, Q, trusted,
-    problem, whether the lean found is more than noise, the velocity found in the sensor frame), C
-    and B in the levelled frame Q."""
+def _problem(samples, vert, reference, C0, B_seed, lean):
+    """(the envelope model's Problem, Q, trusted, the start Cq, Bq) for one fit with a given vertical."""
     trusted = vert.trusted & np.isfinite(vert.sigma)
     if np.sum(trusted) < MIN_SAMPLES:
         raise RejectedError("the vertical could not be tracked ({} trusted samples): a vehicle's calibration needs "
@@ -215,6 +214,14 @@ def _fit(samples, vert, reference, C0, B0, B_seed, lean=None):
     along = np.linalg.solve(Cq, np.array([0.0, 0.0, 1.0]))
     Bq = Bq + along * (float(np.mean(np.sum(((problem.X[trusted] - Bq) @ Cq.T) * problem.down, axis=1))) -
                        F * math.sin(dip)) / float(np.mean(problem.down @ (Cq @ along)))
+    return problem, Q, trusted, Cq, Bq, information
+
+
+def _fit(samples, vert, reference, C0, B0, B_seed, lean=None):
+    """One envelope fit with a given vertical: (C, B, H, held, supported, dilution, Q, trusted,
+    problem, whether the lean found is more than noise, the velocity found in the sensor frame), C
+    and B in the levelled frame Q."""
+    problem, Q, trusted, Cq, Bq, information = _problem(samples, vert, reference, C0, B_seed, lean)
     offsets_only = np.arange(len(model.NAMES)) >= 3
     C, B, _ = model.solve(problem, Cq, Bq, offsets_only)
     held, dilution = np.zeros(len(model.NAMES), bool), np.full(len(model.NAMES), math.inf)
@@ -253,8 +260,8 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     consistent = gyro_agrees(samples, B_seed)
     lean = fit_lean(samples) if vert is None else None
     if lean is not None:   # the lean from what the turn's acceleration does not bias; its uncertainty the prior of the fit's
-        fitted = _fit(samples, find_vertical(without_lean(samples, lean), gyro_consistent=consistent), reference,
-                      C0, B0, B_seed, lean)
+        used_vertical = find_vertical(without_lean(samples, lean), gyro_consistent=consistent)
+        fitted = _fit(samples, used_vertical, reference, C0, B0, B_seed, lean)
         best = (fitted, lean)
     velocity, previous = np.zeros(3), None
     for _ in range(0 if lean is not None else lean_rounds if vert is None and samples.gyro is not None else 1):
@@ -282,6 +289,8 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     C_body, B_body = Q.T @ C @ Q, Q.T @ B
     T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
     cov = T @ cov @ T.T
+    if isinstance(velocity, Lean) and velocity.nuisance is not None and lean_rounds >= LEAN_ROUNDS:   # the final fit
+        cov = cov + _lean_covariance(samples, velocity, used_vertical, reference, C0, B0, B_seed, held, C_body, B_body)
     envelope = envelope_seen(problem.down @ Q)
     sigma = heading_sigma_deg(HEADING_PARAMETERS, cov, C_body, F, reference.dip_deg, grid=envelope.grid())
     parameters = {}
@@ -298,6 +307,32 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
                             heading_sigma_deg=sigma, noise=problem.sigma_n, samples_used=int(len(samples)),
                             dip_deg=reference.dip_deg, strength=F, notes=notes, velocity=velocity,
                             gyro_consistent=consistent)
+
+
+def _lean_covariance(samples, lean, vert, reference, C0, B0, B_seed, held, C_body, B_body):
+    """The covariance (HEADING_PARAMETERS) the lean's and the accelerometer bias's uncertainty
+    (``lean.nuisance``) leave in the solution: the fit made again with each of its principal
+    directions added (one sigma), the same parameters held; their changes, squared and summed. On
+    circles one way the lean is constant in the sensor frame, as a tilt of the magnetometer is: the
+    magnetometer cannot tell it, only the gyro's axis of turning and the accelerometer's bias can.
+    The vertical ``vert`` is moved by the accelerometer's change whole (the gyro's blend passes a
+    change as steady as these whole; a faster part it passes in part, so this errs large)."""
+    values, vectors = np.linalg.eigh(lean.nuisance)
+    gyro, accel = np.asarray(samples.gyro, float), accel_down(samples.accel)
+    base = lean.accel(samples.t, gyro, accel)
+    out = np.zeros((len(HEADING_PARAMETERS), len(HEADING_PARAMETERS)))
+    for value, vector in zip(values, vectors.T):
+        if value <= 0:
+            continue
+        moved = lean.perturbed(math.sqrt(value) * vector)
+        shifted = copy.copy(vert)
+        down = vert.down - (moved.accel(samples.t, gyro, accel) - base) / GRAVITY
+        shifted.down = down / np.linalg.norm(down, axis=1)[:, None]
+        problem, Q, _, Cq, Bq, _ = _problem(samples, shifted, reference, C0, B_seed, moved)
+        C, B, _ = model.solve(problem, Cq, Bq + (Q @ (B0 - B_seed)) * held[:3], held)
+        change = model.heading_parameters_of(Q.T @ B - B_body, Q.T @ C @ Q - C_body, C_body, HEADING_PARAMETERS)
+        out += np.outer(change, change)
+    return out
 
 
 def envelope_bound(norm_half_range_pct, dip_deg, rotation_cov, envelope, reference_dip_deg):

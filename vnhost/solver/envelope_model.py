@@ -308,6 +308,18 @@ def to_heading_parameters(C_levelled, Q, C_body, heading_names):
     def vec(dB, dC):
         return np.concatenate([dB, np.ravel(dC)])
     ours = np.column_stack([vec(Q.T @ dB, Q.T @ dC @ Q) for dB, dC in (direction(n, C_levelled) for n in NAMES)])
+    return np.linalg.solve(_heading_basis(C_body, heading_names), ours)
+
+
+def heading_parameters_of(dB, dC, C_body, heading_names):
+    """A change (dB, dC) of B and C (sensor frame, at C_body) in ``heading_names``' parameters."""
+    return np.linalg.solve(_heading_basis(C_body, heading_names), np.concatenate([dB, np.ravel(dC)]))
+
+
+def _heading_basis(C_body, heading_names):
+    """12 x 12: the changes of (B, C) (B, then C row by row) of a unit change of each of ``heading_names``."""
+    def vec(dB, dC):
+        return np.concatenate([dB, np.ravel(dC)])
     theirs = []
     for name in heading_names:
         dB, dC = np.zeros(3), np.zeros((3, 3))
@@ -319,4 +331,4 @@ def to_heading_parameters(C_levelled, Q, C_body, heading_names):
             k, l = "xyz".index(name[2]), "xyz".index(name[3])
             dC[k, l] = dC[l, k] = 1.0
         theirs.append(vec(dB, dC))
-    return np.linalg.solve(np.column_stack(theirs), ours)
+    return np.column_stack(theirs)
