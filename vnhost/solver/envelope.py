@@ -192,15 +192,16 @@ def _levelled_information(lean, Q):
     return np.linalg.inv(cov + 1e-12 * np.eye(2))
 
 
-def _problem(samples, vert, reference, C0, B_seed, lean):
-    """(the envelope model's Problem, Q, trusted, the start Cq, Bq) for one fit with a given vertical."""
+def _problem(samples, vert, reference, C0, B_seed, lean, Q=None):
+    """(the envelope model's Problem, Q, trusted, the start Cq, Bq) for one fit with a given vertical
+    (levelled by ``Q``, or by the vertical's mean)."""
     trusted = vert.trusted & np.isfinite(vert.sigma)
     if np.sum(trusted) < MIN_SAMPLES:
         raise RejectedError("the vertical could not be tracked ({} trusted samples): a vehicle's calibration needs "
                             "it".format(int(np.sum(trusted))))
     F, dip = reference.strength_g, math.radians(reference.dip_deg)
     dt = float(np.median(np.diff(samples.t))) if samples.t is not None and len(samples) > 2 else 0.025
-    Q = model.levelling(vert.down[trusted])
+    Q = model.levelling(vert.down[trusted]) if Q is None else Q
     down = vert.down[trusted] @ Q.T
     turn = None
     if samples.gyro is not None:   # the rate about the vertical, for the lean of the vertical in turns
@@ -290,7 +291,7 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
     cov = T @ cov @ T.T
     if isinstance(velocity, Lean) and velocity.nuisance is not None and lean_rounds >= LEAN_ROUNDS:   # the final fit
-        cov = cov + _lean_covariance(samples, velocity, used_vertical, reference, C0, B0, B_seed, held, C_body, B_body)
+        cov = cov + _lean_covariance(samples, velocity, used_vertical, reference, C0, B_seed, problem, C, B, held, Q, T)
     envelope = envelope_seen(problem.down @ Q)
     sigma = heading_sigma_deg(HEADING_PARAMETERS, cov, C_body, F, reference.dip_deg, grid=envelope.grid())
     parameters = {}
@@ -309,17 +310,22 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
                             gyro_consistent=consistent)
 
 
-def _lean_covariance(samples, lean, vert, reference, C0, B0, B_seed, held, C_body, B_body):
+def _lean_covariance(samples, lean, vert, reference, C0, B_seed, problem, C, B, held, Q, T):
     """The covariance (HEADING_PARAMETERS) the lean's and the accelerometer bias's uncertainty
-    (``lean.nuisance``) leave in the solution: the fit made again with each of its principal
-    directions added (one sigma), the same parameters held; their changes, squared and summed. On
+    (``lean.nuisance``) leave in the solution (C, B, levelled by Q, of ``problem``; ``T`` takes
+    changes of the fit's parameters to HEADING_PARAMETERS): along each of its principal directions
+    (one sigma) the vertical is moved as the accelerometer's change would move it, and the fit's
+    linear response to the residuals' change, the same parameters held, is squared and summed. On
     circles one way the lean is constant in the sensor frame, as a tilt of the magnetometer is: the
     magnetometer cannot tell it, only the gyro's axis of turning and the accelerometer's bias can.
-    The vertical ``vert`` is moved by the accelerometer's change whole (the gyro's blend passes a
-    change as steady as these whole; a faster part it passes in part, so this errs large)."""
+    The vertical ``vert`` is moved by the change whole (the gyro's blend passes a change as steady
+    as these whole, a faster part in part: this errs large)."""
     values, vectors = np.linalg.eigh(lean.nuisance)
     gyro, accel = np.asarray(samples.gyro, float), accel_down(samples.accel)
     base = lean.accel(samples.t, gyro, accel)
+    r0, J = problem.jacobian(C, B)
+    k = len(model.NAMES) + len(model.MOTION)
+    A = J[:, :k].T @ J[:, :k] + model._prior_matrix(held, problem.velocity_information)
     out = np.zeros((len(HEADING_PARAMETERS), len(HEADING_PARAMETERS)))
     for value, vector in zip(values, vectors.T):
         if value <= 0:
@@ -328,9 +334,10 @@ def _lean_covariance(samples, lean, vert, reference, C0, B0, B_seed, held, C_bod
         shifted = copy.copy(vert)
         down = vert.down - (moved.accel(samples.t, gyro, accel) - base) / GRAVITY
         shifted.down = down / np.linalg.norm(down, axis=1)[:, None]
-        problem, Q, _, Cq, Bq, _ = _problem(samples, shifted, reference, C0, B_seed, moved)
-        C, B, _ = model.solve(problem, Cq, Bq + (Q @ (B0 - B_seed)) * held[:3], held)
-        change = model.heading_parameters_of(Q.T @ B - B_body, Q.T @ C @ Q - C_body, C_body, HEADING_PARAMETERS)
+        other = _problem(samples, shifted, reference, C0, B_seed, moved, Q)[0]
+        other.u, other.sigma_n = problem.u, problem.sigma_n
+        change = -np.linalg.solve(A, J[:, :k].T @ (other.jacobian(C, B)[0] - r0))
+        change = T @ change[:len(model.NAMES)]
         out += np.outer(change, change)
     return out
 
