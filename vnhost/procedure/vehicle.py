@@ -30,15 +30,12 @@ MIN_VEHICLE_TURN_DEG = 45.0     # turned this far about the vertical, in all: a 
 MIN_HEADINGS_DEG = 360.0        # every heading seen ...
 MIN_EACH_WAY_DEG = 180.0        # ... in turns both ways, each at least this far,
 ONE_WAY_DEG = 540.0             # ... or this far one way (B&G: 540 deg without changing direction; Raymarine: 720),
-ONE_WAY_ACCEPTED = False        # once the lean of one-way circles is covered; not yet. Forced on (virtual time, field
-                                # given, seeds 1-3): vnhost's boat at 12 deg/s one way wrote 3.2 and 3.8 deg true under
-                                # 1.46 and 1.50 deg bounds (the lean fit takes 1.23-1.36 +- 0.17-0.26 m/s for 2.0: 3-4.5
-                                # sigma short; a longer course filter, 30 s, makes it 0.9), the 3 kn boat 1.16 under
-                                # 1.14 (and 1.05-1.30, RMS 0.59-0.76, beside 1.24-1.31); the car was covered (0.41-0.82
-                                # under 1.80-1.89, RMS 0.26-0.51); the literature model's one-way runs ended
-                                # verification_no_motion 7 times of 9 (it circles, then runs straight), its two boats
-                                # at 3 kn covered (0.63, 0.88 under 1.48, 2.02). Until then circles must turn both
-                                # ways (issue 23)
+ONE_WAY_ACCEPTED = False        # not yet (issue 23): on a steady circle one way the lean is constant in the sensor frame,
+                                # as a gyro bias across the vertical (over the turn rate) and an accelerometer bias are:
+                                # with their uncertainty carried into the prediction (solver.envelope._lean_covariance),
+                                # vnhost's boats and car one way are predicted at 2.6-6 deg and refused, and the lean
+                                # fit's own uncertainty is still short on some records (docs/benchmarks.md); until
+                                # then circles must turn both ways
 STOP_TURN_DEG = ONE_WAY_DEG     # collection ends by this much turning if the prediction is within --max-predicted:
                                 # a manual's two circles (720 deg, Raymarine) leave 180 for verification's fresh 90
 VEHICLE_TIMEOUT_S = 300.0       # a vehicle's time limit at least: 540 deg at 2 deg/s (270 s), and the time to recognise it

@@ -10,16 +10,21 @@ world: carried by the gyro from one direction g0, the vertical is ``down_i = P_i
 (``carry.frames``). The accelerometer sees that vertical leaned by the turn:
 ``accel_down_i = P_i g0 - (w_i x u) / g`` with ``w_i`` the course's turn rate about the vertical
 (the gyro's, smoothed over ``COURSE_SECONDS``: waves yaw a hull, not its course) and ``u`` the
-velocity in the sensor frame (a vehicle goes where it points). One least-squares fit over the whole
-run finds g0, the gyro's bias and scale error (``carry.drift_jacobian``) and u at once. What
-tells u from a gyro bias (on a steady circle a bias b holds the carried vertical leaned by b over
-the turn rate, as the lean does) is the bias's own plausible size (``vertical.GYRO_BIAS_TYPICAL``),
-the turn rate's changes (the lean follows them, a bias does not) and the tilts (the lean turns with
-the vertical across it). Turning both ways, the lean changes sign and the gyro bias does not.
+velocity in the sensor frame, in two parts: one fixed to the hull, turned by the whole rate (a car
+goes where it points: its steering's wobble leans it too), and one carried by the course, turned in
+the sensor frame against the hull's yaw off its course (a boat's velocity follows its course, not
+its heading; ``along_course``). One least-squares fit over the whole run finds g0, the gyro's bias
+and scale error (``carry.drift_jacobian``), u and the accelerometer's bias at once. What tells u
+from a gyro bias (on a steady circle a bias b holds the carried vertical leaned by b over the turn
+rate, as the lean does, and an accelerometer's bias leans it too) is the biases' own plausible
+sizes (``vertical.GYRO_BIAS_TYPICAL``, ``ACCEL_BIAS_TYPICAL``), the turn rate's changes (the lean
+follows them, a bias does not) and the tilts (the lean turns with the vertical across it). Turning
+both ways, the lean changes sign and the biases do not.
 
-The velocity's covariance is the fit's, with the accelerometer's residual counted once per
-``BLOCK_SECONDS`` (waves and bumps accelerate the sensor over seconds): the envelope fit takes it
-as the prior of its own lean terms, so what of the lean stays unknown is in its prediction.
+The covariance is the fit's, with the accelerometer's residual counted once per ``BLOCK_SECONDS``
+(waves and bumps accelerate the sensor over seconds): the envelope fit takes the velocity's as the
+prior of its own lean terms, and carries the velocity's and the accelerometer bias's across the
+vertical (``Lean.nuisance``) into its prediction, so what of the lean stays unknown is in it.
 """
 
 import math
@@ -82,9 +87,10 @@ class Lean:
     def to_json(self):
         return {"velocity_mps": [round(float(v), 3) for v in self.velocity], "lean_deg": round(self.lean_deg, 3),
                 "lean_sigma_deg": round(self.sigma_deg, 3),
+                "accel_bias_mps2": None if self.accel_bias is None else [round(float(b), 4) for b in self.accel_bias],
                 "source": "the vertical carried by the gyro (which the turn's acceleration does not bias; its bias fitted "
-                          "beside the lean) against the accelerometer; the lean's uncertainty is in the prediction "
-                          "and the bound"}
+                          "beside the lean, and the accelerometer's) against the accelerometer; what stays unknown of "
+                          "the lean and the accelerometer's bias is in the prediction and the bound"}
 
 
 def _smooth(t, x, seconds):
