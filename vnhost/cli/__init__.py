@@ -32,8 +32,11 @@ The package, one module per command family, each imported only when one of its c
 - ``text``: every text printed for a person.
 """
 
+import io
 import logging
+import os
 import signal
+import sys
 import traceback
 
 import click
@@ -141,8 +144,6 @@ class Group(LazyGroup):
 
 def _pipe_closed():
     """Point stdout at /dev/null, so that the interpreter's last flush finds no broken pipe either."""
-    import os
-    import sys
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
@@ -196,8 +197,6 @@ def _run(argv, outcome):
     except (click.exceptions.Abort, KeyboardInterrupt):
         return _error(interrupted_text(signal.SIGINT), EXIT_SIGNAL[signal.SIGINT])
     except click.ClickException as exc:
-        import io
-        import sys
         shown = io.StringIO()
         exc.show(file=shown)       # click's usage and "Error: ...", wrapped as every printed line (width)
         sys.stderr.write(wrap(shown.getvalue().rstrip("\n"), columns(sys.stderr)) + "\n")
