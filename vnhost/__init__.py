@@ -10,7 +10,8 @@ The device's contract (pure)
     matcher             which reply answers which request; the inbox of packets and async messages
     errors              the exception family, one root (``VnhostError``)
 The port and the client
-    port                opening a port by path or URL, its lock and PID file (the only pyserial importer)
+    port                the transport: a port by path or URL, its serial, lock, PID file and clock (the
+                        only pyserial importer)
     device              the client: ``Device``, register reads and writes, commands, async messages
     urlhandler/         ``vnsim://`` for pyserial: the simulator as a ``serial.SerialBase``
 The solver (numpy, pure)
@@ -26,6 +27,7 @@ The procedure (AN012 as a pure stepped machine, and what drives it)
                         write, rollback), ``machine`` with ``phases``, ``collection`` and ``closing``,
                         ``streams``, ``frames``, ``validation`` (the one verdict), ``choice``,
                         ``report``, ``apply``, ``backup``, ``journal``, ``runner`` (the I/O loop),
+                        ``recovery`` (restore of a backup, the journal's unfinished runs),
                         ``vehicle`` (a vehicle's motion recognised, its completion rule)
     check               the health check of the calibration in place
     record              raw samples recorded, registers left as they were
@@ -36,13 +38,15 @@ The front ends
                         ``reference`` the local-field options
     ui                  progress lines, prompts and live coverage for a person at a terminal
     logs                diagnostics on stderr
+    width               prose wrapped to the terminal's width (stdout, stderr, prompts, errors)
     plot                pictures of any recording and its fit (the ``plot`` extra)
 The simulator
     sim/                ``device`` (``SimulatedVN100``) with ``commands``, ``wire``, ``tables``,
                         ``pipeline``, ``faults``, ``binary_output``; ``world``, ``motion``,
                         ``vehicles``, ``estimator``, ``truth``, ``envelope_truth``; ``clock``,
-                        ``pty``, ``serve``, ``options``, ``profiles``, ``recording``;
-                        ``montecarlo`` (whole calibrations over variants)
+                        ``pty``, ``serve``, ``options``, ``profiles``
+(Harnesses of the tests and benchmarks, not shipped, sit beside the tests: ``tests/montecarlo.py``,
+whole calibrations over variants, and ``tests/recording.py``, raw samples from the simulator.)
 """
 
 __version__ = "0.1.0"

@@ -23,13 +23,19 @@ computed): it is what drift looks like, and ``vnhost history`` follows it.
 
 import numpy as np
 
+from .binary import carries
 from .errors import NoResponseError
 from .procedure.limits import DEFAULT_MAX_DIP_SPREAD_DEG, DEFAULT_MAX_NORM_VARIATION_PCT
-from .procedure.streams import COMPENSATED_MAG_TYPES
-from .procedure.validation import verdict
-from .solver.coverage import MIN_SWEEP_DEG, sweep_deg
-from .registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagAccelRates,
-                        MagCalControl, MagCompensation)
+from .procedure.validation import reported, verdict
+from .procedure.vehicle import check_vehicle
+from .protocol import COMPENSATED_MAG_TYPES
+from .record import collect
+from .registers import (BINARY_OUTPUTS, AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal,
+                        MagAccelRates, MagCalControl, MagCompensation)
+from .solver.coverage import MIN_SWEEP_DEG, coverage, sweep_deg
+from .solver.data import Samples
+from .solver.ellipsoid import sphere_seed
+from .solver.metrics import verify
 
 MIN_SAMPLES = 50             # samples needed, besides MIN_SWEEP_DEG of turning, to judge
 MIN_RESIDUAL_GRID_PCT = 15.0  # coverage of the 100-cell grid for a sphere fit of the residual hard iron
@@ -40,9 +46,6 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
           gyro_consistent=None, bound=None):
     """The check's verdict and figures for ``samples`` of the compensated output (a dict). ``bound``:
     the heading bound of the metrics, where not the whole sphere's (a vehicle's envelope)."""
-    from .solver.coverage import coverage
-    from .solver.ellipsoid import sphere_seed
-    from .solver.metrics import verify
     X = np.asarray(samples.mag, float)
     out = {"samples": int(len(X)), "sweep_deg": sweep_deg(X), "verification": None, "coverage": None,
            "residual_hard_iron": None, "residual_hard_iron_pct": None,
@@ -57,19 +60,18 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
     m = verify(samples, max_norm_variation=max_norm_variation, gyro_consistent=gyro_consistent)
     if bound is not None:
         m["heading_error_bound_deg"] = bound(m)
-    out["verification"] = {k: m[k] for k in ("norm_std_pct", "norm_half_range_pct", "dip_deg", "dip_spread_deg",
-                                             "heading_error_bound_deg")}
     cov = coverage(X, np.zeros(3))
+    judged = verdict(m, max_norm_variation, max_dip_spread)
+    out["verification"] = reported(m, cov["grid_filled_pct"], judged.passed)     # the shape calibrate's has
     out["coverage"] = {"bins_filled": cov["bins_filled"], "grid_filled_pct": cov["grid_filled_pct"]}
     if cov["grid_filled_pct"] >= MIN_RESIDUAL_GRID_PCT:
         centre = sphere_seed(X)[0]
         out["residual_hard_iron"] = [float(v) for v in centre]
         out["residual_hard_iron_pct"] = 100.0 * float(np.linalg.norm(centre)) / max(1e-12, m["norm_median"])
     problems = []
-    judged = verdict(m, max_norm_variation, max_dip_spread)
     if not judged.norm_ok:
-        problems.append("the norm varies by {:.2f} % (half-range), limit {} %".format(
-            m["norm_half_range_pct"], max_norm_variation))
+        problems.append("the norm varies by {:.2f} % (half-range net of the magnetometer's noise), limit {} %".format(
+            m["norm_half_range_net_pct"], max_norm_variation))
     if not judged.dip_ok:
         problems.append("the dip angle spreads by {:.2f} deg, limit {} deg".format(m["dip_spread_deg"], max_dip_spread))
     if problems:
@@ -83,16 +85,12 @@ def judge(samples, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PCT, max_dip_sp
 
 def listen(device, seconds, progress=None):
     """Samples of the output as it is, for ``seconds`` of the device's clock; nothing is written."""
-    from .record import collect
-    from .solver.data import Samples
     ador = device.read_register(AsyncDataOutputType).ador
     rate = device.read_register(AsyncDataOutputFrequency).rate
     if ador in COMPENSATED_MAG_TYPES and rate:
         t, mag, accel, gyro = collect(device, seconds, progress)
         return Samples(mag, t, accel, gyro, units="G"), "asynchronous output (register 6 = {}, {} Hz)".format(ador, rate)
     if not (ador and rate):   # ASCII off: a binary output (registers 75-77) may carry the compensated field
-        from .binary import carries
-        from .registers import BINARY_OUTPUTS
         for cls in BINARY_OUTPUTS:
             value = device.read_optional(cls)
             if value is not None and carries(value, "mag"):
@@ -104,7 +102,6 @@ def listen(device, seconds, progress=None):
 
 
 def _poll(device, seconds, progress):
-    from .solver.data import Samples
     clock = device.clock
     start = clock.now()
     t, mag, accel, gyro = [], [], [], []
@@ -131,14 +128,13 @@ def check(device, seconds=60.0, max_norm_variation=DEFAULT_MAX_NORM_VARIATION_PC
     ``with_samples`` the samples too. Changes nothing. On a vehicle (``procedure.vehicle``) the
     heading bound is over the envelope its motion showed, and ``reference`` (the local field) is
     what the dip is held against."""
-    from .procedure.vehicle import check_vehicle
     info = device.info or device.identify()
     registers = {str(cls.id): device.read_register(cls).to_dict()
                  for cls in (MagCompensation, MagCalControl, CalculatedMagCal)}
-    samples, source = listen(device, seconds, progress)
+    samples, heard = listen(device, seconds, progress)
     judged, gyro_consistent, envelope, bound = check_vehicle(samples, reference)   # a vehicle's: its lean out
     out = judge(judged, max_norm_variation, max_dip_spread, gyro_consistent, bound)
     out.update(envelope=envelope, reference=None if reference is None else reference.to_json())
     out.update(kind="check", serial_number=info.serial_number, firmware=info.firmware, model=info.model,
-               seconds=float(seconds), source=source, registers=registers)
+               seconds=float(seconds), input=heard, registers=registers)
     return (out, samples) if with_samples else out

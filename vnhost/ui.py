@@ -16,8 +16,8 @@ import numpy as np
 from .cli.text import describe_hopeless
 from .procedure.limits import TARGET_PREDICTED_DEG, VERIFY_SECONDS
 from .procedure.vehicle import VEHICLE_TARGET_DEG
-from .solver.coverage import coverage
-from .solver.ellipsoid import sphere_seed
+from .procedure.collection import Coverage
+from .width import columns, wrap
 
 log = logging.getLogger("vnhost")
 _INTERRUPTED = object()
@@ -41,13 +41,10 @@ class Progress:
         self._last = None
         self._drawn = False
         self._advice = None
+        self._pending = self._logged = None
 
     def columns(self):
-        try:
-            columns = os.get_terminal_size(self.stream.fileno()).columns
-        except (AttributeError, ValueError, OSError):
-            return self.FALLBACK_COLUMNS
-        return columns if columns > 0 else self.FALLBACK_COLUMNS
+        return columns(self.stream) or self.FALLBACK_COLUMNS
 
     def show(self, elapsed, text, advice=None):
         if not log.isEnabledFor(logging.INFO):  # -q
@@ -55,21 +52,27 @@ class Progress:
         if self.tty:
             if advice and advice != self._advice:
                 self.done()
-                self.stream.write(advice + "\n")
+                self.stream.write(wrap(advice, self.columns() - 1) + "\n")
             self._advice = advice
             self.stream.write("\r" + fit(text, self.columns() - 1) + "\x1b[K")
             self.stream.flush()
             self._drawn = True
         elif self._last is None or elapsed - self._last >= self.EVERY:
-            self._last = elapsed
+            self._last, self._pending, self._logged = elapsed, None, text
             log.info("%s", text + ("; " + advice if advice else ""))
+        elif text != self._logged:
+            self._pending = text     # shown by ``done``: the last figures are always logged
 
     def done(self):
-        """End the line being rewritten, so that what follows starts on a line of its own."""
+        """End the line being rewritten, so that what follows starts on a line of its own; elsewhere,
+        log the last line held back, so that the last figures logged are the last measured."""
         if self.tty and self._drawn:
             self.stream.write("\n")
             self.stream.flush()
         self._drawn = False
+        if self._pending is not None:
+            log.info("%s", self._pending)
+            self._pending, self._logged = None, self._pending
 
 
 def fit(text, width):
@@ -78,12 +81,18 @@ def fit(text, width):
     return text if len(text) <= width else text[:width - 3].rstrip() + "..."
 
 
-def coverage_text(mags):
-    """AN012's bins and the finer grid seen so far, for a recording's progress line."""
-    X = np.asarray(mags, float)
-    centre = sphere_seed(X)[0] if len(X) >= 10 else X.mean(axis=0)
-    cov = coverage(X, centre)
-    return "bins {}/8, grid {:.0f} %".format(cov["bins_filled"], cov["grid_filled_pct"])
+class LiveCoverage:
+    """AN012's bins and the finer grid seen so far, for a recording's live line: once seen they stay
+    seen, counted as calibrate's live line counts them (``procedure.collection.Coverage``)."""
+
+    def __init__(self):
+        self.seen = Coverage()
+
+    def text(self, mags):
+        X = np.asarray(mags, float).reshape(-1, 3)
+        centre = self.seen.centre_for(None, X) if len(X) >= 10 else X.mean(axis=0)
+        cov = self.seen.grow(X, centre)
+        return "bins {}/8, grid {:.0f} %".format(cov["bins_filled"], cov["grid_filled_pct"])
 
 
 class TerminalUI:
@@ -110,7 +119,7 @@ class TerminalUI:
 
     def _say(self, text):
         self.progress.done()
-        self.stream.write(text + "\n")
+        self.stream.write(wrap(text, self.progress.columns() - 1) + "\n")
         self.stream.flush()
 
     def event(self, machine, phase, what):
@@ -123,7 +132,7 @@ class TerminalUI:
         elif what == "rotate":
             self._say(self.WORDS["rotate"])
         elif what == "coverage":
-            self.progress.show(0, *live_line(machine))
+            self.progress.show(0, *live_line(machine, phase))
         elif what == "hopeless" and machine.verdicts:
             self._say(describe_hopeless(machine.verdicts[0], True))
         elif what == "phase verify":
@@ -184,7 +193,7 @@ class LogUI:
             self.progress.done()
             log.info("%s (%d %%)", what, machine.progress)
         elif what == "coverage":
-            self.progress.show(len(machine.samples) / 40.0, *live_line(machine))
+            self.progress.show(len(machine.samples) / 40.0, *live_line(machine, phase))
         elif what == "hopeless" and machine.verdicts:
             self.progress.done()
             log.warning("%s", describe_hopeless(machine.verdicts[0], False))
@@ -196,10 +205,11 @@ class LogUI:
         return False
 
 
-def live_line(machine):
-    """The live line while collecting, and the advice (None once there is nothing to advise)."""
+def live_line(machine, phase=None):
+    """The live line while collecting, and the advice (None once there is nothing to advise).
+    ``phase``: the phase the event came from (the machine may have moved on since)."""
     cov = machine.coverage
-    if machine.phase == "verify":   # fresh data: its own coverage, not the bins collection filled
+    if (phase or machine.phase) == "verify":   # fresh data: its own coverage, not the bins collection filled
         return ("verifying on fresh data: {:.0f} of {:.0f} s, grid {:.0f} %, progress {} %".format(
             len(machine.samples) / float(machine.stream_rate()), VERIFY_SECONDS, cov.get("grid_filled_pct", 0.0),
             machine.progress), "Next: " + cov.get("suggestion", "keep turning the device"))

@@ -11,14 +11,17 @@ import click
 
 from ..device import Device
 from ..errors import RejectedError
+from ..files import state_dir as resolve_state_dir
 from ..procedure.backup import default_backup_dir
-from ..procedure.journal import Journal, in_process, recover as complete, state_dir as resolve_state_dir
+from ..procedure.journal import Journal, in_process
+from ..procedure.recovery import recover as complete, restore_backup
 from .common import keep, open_device, to_json
 from .common import write_file
 from .options import (BAUD_HELP, MAX_SECONDS, PORT_CODES, Number, OutputFile, OutputFolder, check_baud, exits,
                       json_option, metrics_dir_option, metrics_run, number_option, port_options, state_dir_option)
 from .reference import reference_options
-from .text import describe_report
+from ..width import echo
+from .text import applied_text, describe_report
 
 @exits(65, 66, *PORT_CODES, e0="calibrated (or a dry run finished)",
        e65="rejected (verification failed, planar motion, a gyro that disagrees...); device restored",
@@ -44,7 +47,9 @@ from .text import describe_report
 @number_option("--max-predicted", type=Number(0.0, low_open=True), default=1.5, show_default=True,
                help="Write no solution predicted to leave more heading error than this, degrees (2 sigma, "
                     "worst attitude).")
-@click.option("--no-persist", is_flag=True, help="Apply and verify, but do not write to flash (WNV).")
+@click.option("--persist/--no-persist", default=True, show_default=True,
+              help="Write the verified calibration to flash (WNV), or only apply and verify it (it lasts until the "
+                   "next reset).")
 @click.option("--dry-run", is_flag=True, help="Measure, fit on the host and predict; write nothing.")
 @click.option("--allow-offsets-only", is_flag=True,
               help="On planar motion, calibrate the hard iron in the plane instead of refusing.")
@@ -58,7 +63,7 @@ from .text import describe_report
 @metrics_dir_option
 @reference_options
 def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max_dip_spread, converge_rate,
-              max_predicted, no_persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
+              max_predicted, persist, dry_run, allow_offsets_only, replug_grace, backup_dir, state_dir,
               report_path, metrics_dir, reference):
     """Calibrate hard and soft iron with the on-board procedure of AN012, made safe.
 
@@ -66,12 +71,12 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     applies to register 23, verifies on fresh data, and writes to flash; any failure restores the
     registers. At a terminal it prompts and shows coverage; with --yes or no terminal it never asks.
     """
-    from ..procedure.machine import Options
+    from ..procedure.contract import Options
     from ..procedure.runner import Runner
     from ..ui import LogUI, TerminalUI
     interactive = not yes and sys.stdin.isatty() and sys.stderr.isatty()
     options = Options(source=source, timeout=timeout, max_norm_variation=max_norm_variation,
-                      max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=not no_persist,
+                      max_dip_spread=max_dip_spread, converge_rate=converge_rate, persist=persist,
                       dry_run=dry_run, allow_offsets_only=allow_offsets_only, interactive=interactive,
                       confirm=interactive, max_predicted=max_predicted, reference=reference)
     ui = TerminalUI(max_norm_variation=max_norm_variation) if interactive else LogUI()
@@ -90,17 +95,19 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     text = to_json(report)
     if report_path:
         write_file(report_path, text + "\n")
-    click.echo(text if as_json else describe_report(report))
+    click.echo(text) if as_json else echo(describe_report(report, attended=interactive))
     failure = runner.machine.failure
     if report["status"] != "passed" and failure is not None:
         raise failure.kind(failure.message)
 
 
-@exits(65, *PORT_CODES, e65="the solution is not in Gauss or not a plausible hard/soft iron")
+@exits(65, *PORT_CODES, e65="not a solution (it says what the file is), not in Gauss, or not a plausible "
+                             "hard/soft iron")
 @click.command()
 @port_options
 @click.argument("path", metavar="SOLUTION", type=click.Path(exists=True, dir_okay=False))
-@click.option("--persist", is_flag=True, help="Also write the settings to flash (WNV).")
+@click.option("--persist/--no-persist", default=False, show_default=True,
+              help="Also write the settings to flash (WNV), or keep them in RAM only, until the next reset.")
 @click.option("--backup-dir", type=OutputFolder(), default=None,
               help="Where the backup goes (default: STATE_DIR/backups).")
 @state_dir_option(writes=True)
@@ -119,12 +126,13 @@ def apply(port, baud, path, persist, backup_dir, state_dir):
     with open_device(port, baud, state_dir) as device:
         backup, notes = apply_solution(device, C, B, backup_dir or default_backup_dir(state_dir), persist, port,
                                        journal=Journal(state_dir))
-    click.echo("applied {} to register 23{}; backup: {}".format(path, " and wrote flash" if persist else "", backup))
+    echo(applied_text(path, persist, backup))
     for note in notes:
-        click.echo("note: " + note)
+        echo("note: " + note)
 
 
-@exits(*PORT_CODES, e78="not a vnhost backup, or a backup of another serial number")
+@exits(65, *PORT_CODES, e65="not a vnhost backup (it says what the file is)",
+       e78="a backup of another serial number (--force restores it anyway)")
 @click.command()
 @port_options
 @click.argument("path", metavar="BACKUP", type=click.Path(exists=True, dir_okay=False))
@@ -137,16 +145,17 @@ def restore(port, baud, path, force, flash, state_dir):
 
     Flash too (WNV) when vnhost wrote it since the backup was taken, so that a reset brings back
     the backup's values as well."""
-    from ..procedure.runner import restore_backup
     with open_device(port, baud, state_dir) as device:
         for line in restore_backup(device, path, force, journal=Journal(state_dir), port=port, flash=flash):
-            click.echo(line)
+            echo(line)
 
 
+@exits(*PORT_CODES, e0="the device is as it was (or there was nothing to recover)",
+       e78="bad configuration (an unknown URL option, a journal that cannot be written)")
 @click.command()
 @click.option("--port", "-p", envvar="VNHOST_PORT", metavar="PORT", default=None,
               help="Only this device (env VNHOST_PORT); default: the port each unfinished journal names.")
-@click.option("--baud", type=int, envvar="VNHOST_BAUD", callback=check_baud, help=BAUD_HELP)
+@click.option("--baud", type=Number(integer=True), envvar="VNHOST_BAUD", callback=check_baud, help=BAUD_HELP)
 @state_dir_option
 def recover(port, baud, state_dir):
     """Complete what a killed vnhost left unfinished (its journal): put the device back as it was.
@@ -164,7 +173,7 @@ def recover(port, baud, state_dir):
     for p in ports:
         with Device.open(p, baud=baud) as device:
             for line in complete(device, state_dir, p):
-                click.echo(line)
+                echo(line)
                 done += 1
     if not done:
-        click.echo("nothing to recover: no unfinished journal{}".format(" for " + port if port else ""))
+        echo("nothing to recover: no unfinished journal{}".format(" for " + port if port else ""))

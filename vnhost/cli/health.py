@@ -10,11 +10,12 @@ import click
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..history import by_serial, load, trend
-from ..procedure.journal import state_dir as resolve_state_dir
+from ..files import state_dir as resolve_state_dir
 from .common import keep, log, open_device, to_json
 from .options import (MAX_SECONDS, PORT_CODES, Number, exits, json_option, metrics_dir_option, metrics_run,
                       number_option, port_options, state_dir_option)
 from .reference import reference_options
+from ..width import echo
 from .text import describe_check, describe_trend
 
 
@@ -39,16 +40,19 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
     is never reported healthy). The report is kept under the state directory for vnhost history.
     """
     from ..check import check as measure
-    from ..solver.coverage import sweep_deg
+    from ..solver.coverage import Sweep
     from ..ui import Progress
     progress = Progress()
+    sweep, taken = Sweep(), [0]   # the angle only grows, and its last value is the verdict's
     metrics = metrics_run(metrics_dir, "check", port)
     state_dir = resolve_state_dir(state_dir)
     with open_device(port, baud, state_dir) as device:
         metrics.identified(device.info)
         def show(elapsed, mags):
+            sweep.add(mags[taken[0]:])
+            taken[0] = len(mags)
             progress.show(elapsed, "checking {:.0f}/{:.0f} s, {} samples, the field turned {:.0f} deg".format(
-                elapsed, seconds, len(mags), sweep_deg(mags[-2000:])))
+                elapsed, seconds, len(mags), sweep.degrees))
         try:
             report, samples = measure(device, seconds, max_norm_variation, max_dip_spread, show, with_samples=True,
                                       reference=reference)
@@ -56,7 +60,7 @@ def check(port, baud, seconds, max_norm_variation, max_dip_spread, as_json, stat
             progress.done()
     metrics.measured(report)
     keep(state_dir, "check", report, samples)
-    click.echo(to_json(report) if as_json else describe_check(report))
+    click.echo(to_json(report)) if as_json else echo(describe_check(report))
     if report["status"] == "degraded":
         raise RejectedError(report["message"])
     if report["status"] == "not_enough_motion":
@@ -88,4 +92,4 @@ def history(state_dir, serial, last, as_json):
         log.warning("no reports kept under %s (vnhost calibrate and vnhost check keep them)", state_dir)
         return
     for s, rows in groups.items():
-        click.echo(describe_trend(s, rows, last))
+        echo(describe_trend(s, rows, last))

@@ -12,7 +12,9 @@
   after register 23, the fold, register 23 from (C, B)), ``choice`` (which solution to write),
   ``streams`` (the output listened to), ``report`` (the report's JSON);
 - I/O: ``runner`` (drives a transaction on a ``Device``), ``backup`` (files, restore plans),
-  ``journal`` (intent records from which a later process recovers the device).
+  ``journal`` (intent records from which a later process recovers the device), ``recovery`` (``vnhost
+  restore`` of a backup, and the device recovered from the journal's unfinished runs: both ``writeback``
+  transactions).
 
 A host controller steps ``machine.Calibration`` from its own loop; everybody else calls
 ``runner.calibrate(device, Options(...))``.

@@ -17,6 +17,7 @@ from collections import namedtuple
 import numpy as np
 
 from ..geometry import attitude_grid, headings
+from ..solver.align import SIGNIFICANCE, align, left_in
 from ..solver.fit import PREDICTION_SIGMAS
 from .frames import raw_field
 from .validation import implausible
@@ -59,9 +60,9 @@ def choose(candidates, source="auto"):
     best = min(allowed, key=lambda c: (c.predicted, c.source != "host"))
     others = "; ".join("{} {:.2f} deg".format(c.source, c.predicted) for c in candidates if c is not best)
     if source != "auto":
-        reason = "asked for ({:.2f} deg predicted{})".format(best.predicted, "; " + others if others else "")
+        reason = "asked for (predicted heading error {:.2f} deg{})".format(best.predicted, "; " + others if others else "")
     elif len(allowed) == 1:
-        reason = "the only candidate ({:.2f} deg predicted)".format(best.predicted)
+        reason = "the only candidate (predicted heading error {:.2f} deg)".format(best.predicted)
     else:
         reason = "the smallest predicted heading error: {:.2f} deg ({})".format(best.predicted, others)
     if best.why:
@@ -74,7 +75,6 @@ def candidates(host, host_raw, onboard_raw, raw_data):
     the notes that say why any was left out). ``host`` is the solver's Solution, ``host_raw`` and
     ``onboard_raw`` (C, B) for the raw field (``onboard_raw`` None without one), ``raw_data`` the
     raw samples they are validated and aligned on."""
-    from ..solver.align import SIGNIFICANCE, align, left_in
     dip = host.basis[2]      # the dip the host prediction was taken at
     out, notes = [], []
     problem = implausible(*host_raw, raw=raw_data.mag)

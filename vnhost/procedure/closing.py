@@ -12,6 +12,9 @@ import numpy as np
 
 from ..errors import NoDeviceError, NotEnoughDataError, ProtocolError
 from ..registers import HsiMode, HsiOutput, MagCalControl, MagCompensation
+from ..solver.coverage import MIN_SWEEP_DEG, coverage, sweep_deg
+from ..solver.fit import planar_offsets
+from ..solver.holdout import BLOCK_SECONDS, BLOCK_TURN_DEG, MIN_JUDGED, held_out, judged
 from .backup import same
 from .choice import choose
 from .contract import PROGRESS, Failure, Listen, Persist, Prompt, Read, Write
@@ -34,7 +37,6 @@ class Closing:
         return to_raw(self.saved[MagCompensation], C, B)
 
     def _solve(self, now, reg47):
-        from ..solver.coverage import MIN_SWEEP_DEG, sweep_deg
         self._enter("solve", now)
         data = self.collection_data = self._arrays()
         raw_data = self.collected = self._raw_samples(data)
@@ -70,7 +72,7 @@ class Closing:
     def _dry_run_done(self, now, raw_data):
         """A dry run's verdict: its own verification (the solution on the data it collected) must pass."""
         self.verification = v = self._verification(raw_data, *self.solution)
-        v["predicted"] = True
+        v["collection_data"] = True    # judged on the data collected, not on fresh data
         if not v["passed"]:
             why = ""
             if self.saved[MagCalControl].output(self.generation) is HsiOutput.ONBOARD:
@@ -84,7 +86,6 @@ class Closing:
         return self._done(now)
 
     def _offsets_only(self, now, raw_data):
-        from ..solver.fit import planar_offsets
         reg23 = self.saved[MagCompensation]
         C, B = planar_offsets(raw_data, np.array(reg23.C), np.array(reg23.B))
         self.solution, self.source = (C, B), "host-offsets"
@@ -133,11 +134,11 @@ class Closing:
         """Where the device was not turned after collection: the host's solution judged on the collection
         itself, each block judged by a fit of the others (``solver.holdout``), by the same tests as fresh
         data; None where that cannot be done (another source chosen, too short a record)."""
-        from ..solver.holdout import BLOCK_SECONDS, MIN_JUDGED, held_out, judged
         data = self.collection_data
         if data is None or self.source != "host" or self.options.dry_run:
             return None
-        found = held_out(data, gyro_consistent=(self.alignment or {}).get("gyro_consistent"))
+        found = held_out(data, gyro_consistent=(self.alignment or {}).get("gyro_consistent"),
+                         max_predicted=self.options.max_predicted)
         if found is None:
             return None
         part, share = judged(data, found[0])
@@ -146,16 +147,16 @@ class Closing:
         v = self._verification(part)
         if v["grid_filled_pct"] < MIN_VERIFY_GRID_PCT:    # what could be judged covers too little of the sphere
             return None
-        v["held_out"] = {"blocks": found[1], "block_seconds": BLOCK_SECONDS, "judged_pct": 100.0 * share,
-                         "fresh_grid_filled_pct": fresh_grid}
+        v["held_out"] = {"blocks": found[1], "block_seconds": BLOCK_SECONDS, "block_turn_deg": BLOCK_TURN_DEG,
+                         "judged_pct": 100.0 * share, "fresh_grid_filled_pct": fresh_grid}
         self.notes.append("the device was not turned after collection ({:.0f} % of the sphere in the fresh data): "
-                          "verified instead on the collection's own data, each block of {:.0f} s judged by a fit "
-                          "without it ({} blocks; {:.0f} % of the samples judged, the rest in blocks the others "
-                          "cannot fit without)".format(fresh_grid, BLOCK_SECONDS, found[1], 100.0 * share))
+                          "verified instead on the collection's own data, each block of {:.0f} s (or {:.0f} deg of "
+                          "turning) judged by a fit without it ({} blocks; {:.0f} % of the samples judged, the rest "
+                          "in blocks the others cannot fit without)".format(fresh_grid, BLOCK_SECONDS, BLOCK_TURN_DEG,
+                                                                            found[1], 100.0 * share))
         return v
 
     def _grow_verify_coverage(self, X):
-        from ..solver.coverage import coverage
         cov = coverage(X, np.zeros(3))
         cov["suggestion"] = "verifying on fresh data: keep turning the device through every orientation"
         self.coverage = cov
@@ -164,6 +165,8 @@ class Closing:
         """Verification's verdict on the fresh ``data`` (``turned``: a vehicle's turned far enough)."""
         if len(self.samples) < MIN_VERIFY_SAMPLES:
             raise Failure("no_stream", "no output to verify the calibration with", NoDeviceError)
+        self._grow_verify_coverage(data.mag)        # the live line's last grid is the one judged
+        self.events.append(("verify", "coverage"))
         self.verification = v = self._verification(data)
         self.verification = v = self.rules.judged(self, v, turned)   # the held-out data's where the fresh are too few
         if v["dip_spread_deg"] is None and v["vertical"] is not None:

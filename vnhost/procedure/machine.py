@@ -27,21 +27,14 @@ from ..registers import FirmwareVersion, MagCompensation, ModelNumber, SerialNum
 from .closing import Closing
 from .judging import SPHERE, VEHICLE
 from .collection import Coverage
-from .contract import (PHASES, PROGRESS, Done, Failure, Listen, Options, Persist, Prompt, Read, SaveBackup,
-                       Write)
-from .limits import MAX_REBOOTS, MIN_BINS_HOST, TARGET_PREDICTED_DEG, VERIFY_SECONDS
+from .contract import PROGRESS, Failure, Options, Read, Write
+from .limits import MAX_REBOOTS
 from .phases import Collecting
 from .report import build as build_report
 from .streams import binary_pausable, stream_rate
 from .transaction import Transaction
 from .transitions import CALIBRATE
 from .vehicle import VehicleRun
-from .validation import implausible
-
-#: The machine and, for those who import them from here as before, the contract, the limits they
-#: show and ``implausible`` (the CLI's check of a solution file).
-__all__ = ["Calibration", "PHASES", "PROGRESS", "Done", "Failure", "Listen", "Options", "Persist", "Prompt", "Read",
-           "SaveBackup", "Write", "MIN_BINS_HOST", "TARGET_PREDICTED_DEG", "VERIFY_SECONDS", "implausible"]
 
 
 class Calibration(Collecting, Closing, Transaction):

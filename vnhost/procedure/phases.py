@@ -11,8 +11,10 @@ and the coverage in ``collection`` (a vehicle's in ``vehicle``), which of the tw
 import numpy as np
 
 from ..errors import NoDeviceError, ProtocolError
+from ..reference import STRENGTH_RANGE
 from ..registers import (AsyncDataOutputType, CalculatedMagCal, DeviceInfo, HsiMode, HsiOutput, MagCalControl,
                          MagCompensation, firmware_generation)
+from ..solver.data import Samples, regular_times
 from .choice import alignment_report
 from .collection import Collected, gyro_verdict, held_still, quick_fit, still_advice
 from .contract import PROGRESS, Failure, Listen, Prompt, Read, Write
@@ -67,8 +69,9 @@ class Collecting:
         norms = np.linalg.norm(np.array(mags), axis=1)
         field = float(np.median(norms))  # as output: any compensation keeps it near Earth's
         if not MIN_FIELD_G <= field <= MAX_FIELD_G:
-            raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is 0.22-0.67 G (is the sensor "
-                                               "next to a magnet or steel, or not a magnetometer in Gauss?)".format(field))
+            raise Failure("implausible_field", "the field reads {:.3f} G; Earth's is {} (is the sensor "
+                                               "next to a magnet or steel, or not a magnetometer in Gauss?)".format(
+                                                   field, STRENGTH_RANGE))
         if self.options.dry_run:
             return self._start_collect(now)
         if self.options.interactive:
@@ -175,7 +178,6 @@ class Collecting:
 
     def _arrays(self):
         """The samples taken so far as ``Samples`` (times made regular at the output's rate)."""
-        from ..solver.data import Samples, regular_times
         t = regular_times([s[0] for s in self.samples], self.stream_rate())
         mag = np.array([s[1] for s in self.samples], float)
         accel = np.array([s[2] for s in self.samples], float) if all(s[2] is not None for s in self.samples) else None

@@ -23,6 +23,11 @@ import math
 import numpy as np
 
 from ..errors import NotEnoughDataError, VnhostError
+from ..reference import Reference
+from ..solver.align import dip_angles
+from ..solver.envelope import envelope_bound, envelope_seen, fit_envelope, without_lean
+from ..solver.stillness import accel_down, turn_rate, unit
+from .choice import Candidate, predicted
 from .contract import Failure
 
 VEHICLE_MAX_TILT_DEG = 30.0     # a vehicle's tilt stays within this of its mean; a hand-held device's does not
@@ -30,15 +35,12 @@ MIN_VEHICLE_TURN_DEG = 45.0     # turned this far about the vertical, in all: a 
 MIN_HEADINGS_DEG = 360.0        # every heading seen ...
 MIN_EACH_WAY_DEG = 180.0        # ... in turns both ways, each at least this far,
 ONE_WAY_DEG = 540.0             # ... or this far one way (B&G: 540 deg without changing direction; Raymarine: 720),
-ONE_WAY_ACCEPTED = False        # once the lean of one-way circles is covered; not yet. Forced on (virtual time, field
-                                # given, seeds 1-3): vnhost's boat at 12 deg/s one way wrote 3.2 and 3.8 deg true under
-                                # 1.46 and 1.50 deg bounds (the lean fit takes 1.23-1.36 +- 0.17-0.26 m/s for 2.0: 3-4.5
-                                # sigma short; a longer course filter, 30 s, makes it 0.9), the 3 kn boat 1.16 under
-                                # 1.14 (and 1.05-1.30, RMS 0.59-0.76, beside 1.24-1.31); the car was covered (0.41-0.82
-                                # under 1.80-1.89, RMS 0.26-0.51); the literature model's one-way runs ended
-                                # verification_no_motion 7 times of 9 (it circles, then runs straight), its two boats
-                                # at 3 kn covered (0.63, 0.88 under 1.48, 2.02). Until then circles must turn both
-                                # ways (issue 23)
+ONE_WAY_ACCEPTED = False        # not yet (issue 23): on a steady circle one way the lean is constant in the sensor frame,
+                                # as a gyro bias across the vertical (over the turn rate) and an accelerometer bias are:
+                                # with their uncertainty carried into the prediction (solver.envelope._lean_covariance),
+                                # vnhost's boats and car one way are predicted at 2.6-6 deg and refused, and the lean
+                                # fit's own uncertainty is still short on some records (docs/benchmarks.md); until
+                                # then circles must turn both ways
 STOP_TURN_DEG = ONE_WAY_DEG     # collection ends by this much turning if the prediction is within --max-predicted:
                                 # a manual's two circles (720 deg, Raymarine) leave 180 for verification's fresh 90
 VEHICLE_TIMEOUT_S = 300.0       # a vehicle's time limit at least: 540 deg at 2 deg/s (270 s), and the time to recognise it
@@ -61,7 +63,6 @@ RATE_SECONDS = 10.0             # the turn rate the live line shows: over the la
 def motion(data):
     """{"tilt_deg", "left_deg", "right_deg", "headings_deg"} of ``data`` (Samples with accelerometer,
     gyro and times), or None without them. Left is a turn to port (counter-clockwise seen from above)."""
-    from ..solver.stillness import accel_down, turn_rate, unit
     if data.accel is None or data.gyro is None or data.t is None or len(data) < 3:
         return None
     down = accel_down(data.accel)
@@ -121,7 +122,6 @@ class VehicleRun:
     def observe(self, data, prior, fit=True):
         """New data (all collected so far, in the frame ``prior`` (C, B) is the compensation of);
         ``fit``: fit the envelope too, once the turns are complete."""
-        from ..solver.envelope import fit_envelope
         m = motion(data)
         if m is None:
             return
@@ -222,8 +222,6 @@ class VehicleRun:
         """(the candidates over the envelope, notes), or a Failure: not enough motion, the fit refused.
         The final envelope fit uses every sample, in the raw frame (``prior``: register 23);
         ``onboard``: register 47's solution for the raw field, validated, or None."""
-        from ..solver.envelope import fit_envelope
-        from .choice import Candidate, predicted
         m = motion(raw_data)
         if not complete(m):
             needed = ("{:.0f} deg the same way round or {:.0f} deg each way".format(ONE_WAY_DEG, MIN_EACH_WAY_DEG)
@@ -265,14 +263,12 @@ class VehicleRun:
 
     def verification(self, metrics, rotation_cov):
         """Verification's heading bound over the envelope, for the metrics of fresh data."""
-        from ..solver.envelope import envelope_bound
         return envelope_bound(metrics["norm_half_range_pct"], metrics["dip_deg"], rotation_cov,
                               self.solution.envelope, self.reference.dip_deg)
 
     def for_vertical(self, data):
         """(data, gyro verdict) to find the vertical of a vehicle's fresh data with: the lean of its
         turns taken out of the accelerometer, its gyro judged by its turns (``solver.envelope``)."""
-        from ..solver.envelope import without_lean
         if self.solution is None or data.gyro is None:
             return data, None
         return without_lean(data, self.solution.velocity), self.solution.gyro_consistent
@@ -308,10 +304,6 @@ def check_vehicle(samples, reference=None):
     both; without a reference, the field's own median strength and dip stand in); ``envelope`` is
     the report's, ``bound`` a function of the verification metrics giving the heading bound over it.
     Other motion: (samples, None, None, None)."""
-    from ..reference import Reference
-    from ..solver.align import dip_angles
-    from ..solver.envelope import envelope_bound, envelope_seen, fit_envelope, without_lean
-    from ..solver.stillness import accel_down
     m = motion(samples)
     if m is None or m["tilt_deg"] > VEHICLE_MAX_TILT_DEG or not _turned(m):
         return samples, None, None, None
