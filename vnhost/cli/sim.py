@@ -7,6 +7,7 @@ simulator's (``sim.serve``, imported when the command runs: the simulated device
 
 import signal
 import sys
+import threading
 
 import click
 
@@ -57,9 +58,15 @@ def _sim_options(func):
 @click.option("--events", is_flag=True,
               help="Print on stdout, after the path, 'held LINE', 'wnv' for each WNV received and 'power cycled' "
                    "(for fault tests).")
-def sim(truth_out, hold_after, events, **options):
+@click.option("--link", default=None, metavar="PATH",
+              help="Serve through a symlink PATH naming the pty (printed instead of it), as /dev/serial/by-id names "
+                   "an adapter: a re-plugged device comes back on a new pty under it.")
+@click.option("--control", is_flag=True,
+              help="Take fault lines on stdin while serving: 'fault NAME [VALUE]', 'heal', 'power', 'release', each "
+                   "answered on stdout (for fault tests; see vnhost.sim.control).")
+def sim(truth_out, hold_after, events, link, control, **options):
     from ..sim.serve import serve
-    stop, power, release = [], [], []
+    stop, power, release, lines = [], [], [], []
 
     def ready(path):
         signal.signal(signal.SIGINT, lambda *_: stop.append(1))
@@ -68,6 +75,8 @@ def sim(truth_out, hold_after, events, **options):
         signal.signal(signal.SIGUSR2, lambda *_: release.append(1))
         click.echo(path)
         sys.stdout.flush()
+        if control:
+            threading.Thread(target=lambda: [lines.append(line) for line in sys.stdin], daemon=True).start()
 
     def say(text):
         if events:
@@ -97,6 +106,13 @@ def sim(truth_out, hold_after, events, **options):
             if release:
                 del release[:]
                 engine.release()
+            while lines:
+                from ..sim.control import carry_out
+                answer = carry_out(engine, lines.pop(0), engine.last_time)
+                if answer:
+                    click.echo(answer)
+                    sys.stdout.flush()
         return bool(stop)
 
-    serve({k: v for k, v in options.items() if v is not None}, ready, stopped, truth_out, on_engine=controls)
+    serve({k: v for k, v in options.items() if v is not None}, ready, stopped, truth_out, on_engine=controls,
+          link=link)

@@ -3,6 +3,11 @@
 The slave side is made raw at once and held open by the server for its whole life, so clients may
 open and close it again and again without the master seeing a hang-up. Output that no client reads
 is dropped once the slave's input queue holds more than ``BACKLOG`` bytes, as a UART would lose it.
+
+Given a ``link``, the server is reached through a symlink naming the pty, as a USB adapter is through
+its ``/dev/serial/by-id`` name: an unplugged device (``close_at``, ``replug_at``) then closes its pty
+and removes the link, and once it is plugged in again (``replug_seconds`` later, or told to) it comes
+back on a new pty under the same link, as a re-plugged adapter comes back on a new tty.
 """
 
 import fcntl
@@ -22,9 +27,14 @@ _SPEEDS = {getattr(termios, "B%d" % rate): rate
 class PtyServer:
     """The device ``engine`` (``SimulatedVN100``) on a new pseudo-terminal, timed by ``clock``."""
 
-    def __init__(self, engine, clock):
+    def __init__(self, engine, clock, link=None):
         self.engine = engine
         self.clock = clock
+        self.link = link
+        self.dropped_bytes = 0
+        self._open()
+
+    def _open(self):
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         attrs = termios.tcgetattr(self.slave)
@@ -33,7 +43,13 @@ class PtyServer:
         os.set_blocking(self.master, False)
         os.set_blocking(self.slave, False)
         self.path = os.ttyname(self.slave)
-        self.dropped_bytes = 0
+        if self.link:
+            temporary = self.link + ".new"
+            if os.path.lexists(temporary):
+                os.unlink(temporary)
+            os.symlink(self.path, temporary)
+            os.replace(temporary, self.link)
+            self.path = self.link
 
     def serve(self, should_stop):
         """Run until ``should_stop()`` is true (checked at least every 0.2 s of wall time) or the
@@ -44,7 +60,9 @@ class PtyServer:
             self._send(self.engine.output(now))
             if self.engine.closed:
                 self.close()
-                return
+                if not self.link or not self._plugged_in_again(should_stop):
+                    return
+                continue
             wait = (self.engine.next_event() - self.clock.now()) / self.clock.speed
             wait = min(max(wait, 0.0), 0.2)
             try:
@@ -55,6 +73,15 @@ class PtyServer:
                 data = self._read()
                 if data:
                     self.engine.receive(data, self.clock.now())
+
+    def _plugged_in_again(self, should_stop):
+        """Wait, unplugged, until the device is plugged in again (True) or told to stop (False)."""
+        while not should_stop():
+            if self.engine.plug_in(self.clock.now()):
+                self._open()
+                return True
+            self.clock.sleep(0.05 * self.clock.speed)
+        return False
 
     def _host_baud(self):
         """The rate the client set on the port (termios is shared by every open of the slave)."""
@@ -102,3 +129,5 @@ class PtyServer:
             except OSError:
                 pass
         self.master = self.slave = -1
+        if self.link and os.path.islink(self.link):
+            os.unlink(self.link)

@@ -16,20 +16,21 @@ from .pty import PtyServer
 log = logging.getLogger("vnhost")
 
 
-def serve(options, ready, stopped, truth_out=None, on_engine=None):
+def serve(options, ready, stopped, truth_out=None, on_engine=None, link=None):
     """Serve the simulator ``options`` choose (name -> value as typed; unset ones take their default).
 
     ``ready(path)`` is called once the pseudo-terminal exists, before anything is served;
     ``stopped()`` is polled, True ends the serving. On the way out, however it ends, the true
     parameters and remaining error are written to ``truth_out`` (JSON) when one is given.
-    ``on_engine(engine)`` is called with the simulated device before serving (the CLI's controls)."""
+    ``on_engine(engine)`` is called with the simulated device before serving (the CLI's controls).
+    ``link``: serve through a symlink of that name, which follows the device's re-plugs (``pty.py``)."""
     chosen = from_mapping(options)
     if chosen["speed"] == "max":
         raise ConfigError("speed=max (virtual time) works in-process only (vnsim://?speed=max); "
                           "a pseudo-terminal runs in real time, at any positive speed")
     clock = make_clock(chosen["speed"])
     engine = SimulatedVN100(chosen)
-    server = PtyServer(engine, clock)
+    server = PtyServer(engine, clock, link)
     if on_engine is not None:
         on_engine(engine)
     try:
