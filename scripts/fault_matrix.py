@@ -1,126 +1,159 @@
 #!/usr/bin/env python3
-"""Run the fault matrix (every simulator fault, and kill -9, starting in every phase of a calibration;
-the other state-changing commands under the same faults; then the cells of real processes, a
-``vnhost sim`` and vnhost commands killed, power-cut and doubled) and print docs/faults.md:
-    python scripts/fault_matrix.py > docs/faults.md
-(about 12 minutes: a calibration on a pseudo-terminal takes 30 s of wall time)."""
+"""Run the fault matrix, every cell a real process (``tests/procmatrix.py``: a ``vnhost sim`` and the
+vnhost commands run on it, struck by every simulator fault in every phase of a calibration, killed
+at every phase boundary and inside each write sequence, power-cut after WNV, doubled, their journal
+unwritable; the other state-changing commands under the same faults) and print docs/faults.md:
+    python scripts/fault_matrix.py --jobs 2 > docs/faults.md
+(about 40 minutes with two jobs: a calibration on a pseudo-terminal takes 40 s of wall time).
+``--only WORDS`` runs the cells whose name holds WORDS (a table with the others left out)."""
 
+import argparse
+import concurrent.futures
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
-
-import logging  # noqa: E402
-import tempfile  # noqa: E402
-logging.disable(logging.CRITICAL)   # the runs' own warnings (re-plugs, resets) are not the table
 os.environ.setdefault("VNHOST_LOCK_DIR", tempfile.mkdtemp(prefix="vnhost-locks-"))   # never the real /run/lock
 
 import procmatrix  # noqa: E402
-from faultmatrix import (COMMAND_FAULTS, COMMANDS, FAULTS, PHASES, RATES, run_case, run_command,  # noqa: E402
-                         run_killed_after_wnv)
+from procmatrix import CELLS, COMMAND_FAULTS, COMMANDS, FAULTS, PHASES  # noqa: E402
 
 SHORT = {"survived": "survived", "failed cleanly": "failed cleanly", "lost": "LOST"}
 
 
-def table(p, what, columns, rows, cell):
-    """A Markdown table: one row per ``what``, one column per entry of ``columns``."""
-    p("| {} | ".format(what) + " | ".join(columns) + " |")
-    p("|---|" + "---|" * len(columns))
-    for name, row in rows.items():
-        p("| `{}` | {} |".format(name, " | ".join(cell(r) for r in row)))
+def cell_text(r):
+    """One table cell: the outcome, with the exit code and reason where it failed, and what was lost."""
+    if r is None:
+        return "(not run)"
+    words = [] if r["outcome"] == "survived" else [str(r["exit_code"])] + ([r["reason"]] if r.get("reason") else [])
+    if r["struck"] is not True:
+        words.append("not struck")
+    said = SHORT[r["outcome"]] + (" ({})".format(", ".join(words)) if words else "")
+    if r["differences"]:
+        said += ": " + "; ".join(r["differences"])
+    return said.replace("|", "/")
 
 
-def cell(r):
-    if r["outcome"] == "survived":
-        return "survived"
-    return "{} ({}{})".format(SHORT[r["outcome"]], r["exit_code"], ", " + r["reason"] if r.get("reason") else "")
+def _commit():
+    def git(*args):
+        return subprocess.run(["git", "-C", HERE] + list(args), capture_output=True, text=True).stdout.strip()
+    return git("rev-parse", "--short", "HEAD") + (" (with uncommitted changes)" if git("status", "--porcelain",
+                                                                                       "--untracked-files=no") else "")
+
+
+def run_all(names, jobs):
+    results = {}
+
+    def one(name):
+        t = time.time()
+        try:
+            r = procmatrix.run(name)
+        except Exception as exc:       # the harness failed: the cell is not judged, and says so
+            r = {"outcome": "lost", "exit_code": None, "differences": ["the harness failed: {!r}".format(exc)],
+                 "wnv": 0, "struck": True, "wnv_unverified": False, "reason": ""}
+        r["seconds"] = time.time() - t
+        print("{:.0f} s  {}: {}".format(r["seconds"], name, cell_text(r)), file=sys.stderr, flush=True)
+        return name, r
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        for name, r in pool.map(one, names):
+            results[name] = r
+    return results
 
 
 def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2, help="cells run at once (each mostly waits on real time)")
+    parser.add_argument("--only", default=None, help="run only the cells whose name holds this")
+    a = parser.parse_args()
+    names = [n for n in CELLS if a.only is None or a.only in n]
     start = time.time()
-    rows = {fault: [run_case(phase, fault) for phase in PHASES] for fault in FAULTS}
-    baud = run_case("backup", None, baud_mismatch=57600)
-    after_wnv = run_killed_after_wnv()
-    power = run_case("persist", "power_after_wnv")
-    commands = {c: [run_command(c, f) for f in COMMAND_FAULTS] for c in COMMANDS}
-    inproc_seconds = time.time() - start
-    processes = {}
-    for name in procmatrix.CELLS:
-        t = time.time()
-        processes[name] = dict(procmatrix.run(name), seconds=time.time() - t)
-    results = [r for row in rows.values() for r in row] + [baud, after_wnv, power] + \
-        [r for row in commands.values() for r in row] + list(processes.values())
-    counts = {k: sum(1 for r in results if r["outcome"] == k) for k in SHORT}
-    wnv_unverified = sum(1 for r in results if r.get("wnv_unverified"))
+    results = run_all(names, a.jobs)
+    seconds = time.time() - start
+    counts = {k: sum(1 for r in results.values() if r["outcome"] == k) for k in SHORT}
+    wnv_unverified = sum(1 for r in results.values() if r.get("wnv_unverified"))
+    not_struck = sum(1 for r in results.values() if r["struck"] is not True)
     p = print
     p("# Fault matrix")
     p()
-    p("Each simulator fault, and `kill -9`, switched on as a calibration (`vnhost calibrate`, simulator")
-    p("`seed=21`, virtual time) enters each phase; then the other state-changing commands under the same")
-    p("faults; then real processes. Made by `python scripts/fault_matrix.py` in {:.0f} s ({:.0f} s in-process);".format(
-        time.time() - start, inproc_seconds))
-    p("a sample of it runs in the normal test suite (`tests/test_fault_matrix.py`). Rates: " + ", ".join("{}={}".format(k, v) for k, v in RATES.items()) +
-      "; the timed faults start 10 ms into the phase. `kill` stops the process dead as the phase begins")
-    p("(no rollback runs); `replug_at` pulls the cable for 2 s with the device's power kept, `replug_lost`")
-    p("with it lost (the device comes back with its flash values).")
+    p("Every cell a real process: a `vnhost sim` process (speed {}, seed 3, a pseudo-terminal under a".format(
+        procmatrix.SPEED))
+    p("stable symlink, as `/dev/serial/by-id` names a USB adapter) that outlives the vnhost processes run")
+    p("on it. Made by `python scripts/fault_matrix.py --jobs {}` at commit {} in {:.0f} s ({} cells at".format(
+        a.jobs, _commit(), seconds, len(results)))
+    p("once); a sample of it runs in the normal test suite (`tests/test_fault_matrix.py`).")
+    p()
+    p("How a cell strikes: each simulator fault is passed to the simulator's control input (`vnhost sim")
+    p("--control`: `fault NAME`) as the calibration's own `phase ...` line for the phase is read, and")
+    p("starts 10 ms of simulated time later (rates: " + ", ".join("{}={}".format(k, v) for k, v in
+                                                                   procmatrix.RATES.items()) + ");")
+    p("`kill` is SIGKILL of the vnhost process as the line is read (nothing of it runs again);")
+    p("`replug_at` pulls the cable for 2 s with the device's power kept (the symlink removed, then naming")
+    p("a new pty), `replug_lost` with it lost (the device comes back with its flash values). Inside a")
+    p("write sequence the simulator holds its input after the n-th matching command line (`--hold-after")
+    p("VNWRG,44#3`, say) and says so; then the process is killed, or the device power-cut (SIGUSR1: it")
+    p("reboots with flash as WNV left it), or a fault switched on, and the input released. Then the")
+    p("device is itself again (`heal`: plugged in, talking, no random faults), the next command runs")
+    p("(`vnhost info --state-dir D`, which completes the journal of a killed run), every register vnhost")
+    p("touches is read (RAM), the device power-cycled, and read again (flash).")
     p()
     p("Every register vnhost touches (5, 6, 7, 23, 30, 44, 47, 75-77) is compared, in RAM and in flash:")
     p("23, 44 and 47 by the output they give together (the rollback may fold 47 into 23) with HSIMode")
     p("and ConvergeRate exactly, the others exactly.")
     p()
-    p("- **survived**: passed, the true heading error within the bound it reported, persisted (WNV after")
-    p("  verification), RAM and flash holding the calibration and every other register as found, and")
-    p("  nothing of it undone by the next command;")
-    p("- **failed cleanly**: failed with the exit code shown (137: killed) and RAM and flash as before")
-    p("  once the next vnhost command has opened the device (which completes the journal of a killed")
-    p("  run, and of one whose device went away, once it is back); a WNV only after verification passed")
-    p("  (and then a rollback's second WNV puts the old values in flash again);")
-    p("- **lost**: anything else.")
+    p("- **survived**: passed (exit 0), RAM holding what the command wrote (the calibration, for")
+    p("  calibrate, persisted: flash holding the same; WNV after verification) and every other register")
+    p("  as found, flash as found where it does not persist, and the journal empty after the next command;")
+    p("  or killed after its run had ended (the next command recognises it as finished);")
+    p("- **failed cleanly**: failed with the exit code shown (-9: killed, 143: SIGTERM) and RAM and flash")
+    p("  as found once the next vnhost command has opened the device; a WNV only after verification")
+    p("  passed (and then a rollback's second WNV puts the old values in flash again);")
+    p("- **lost**: anything else (what differs is said), a traceback, or an exit code vnhost does not")
+    p("  document. \"not struck\": the run ended (or failed) before the fault's moment came.")
     p()
-    p("Runs: {}. Survived: {}. Failed cleanly: {}. Left RAM or flash different from how they were found: {}. "
-      "WNV without passed verification: {}. Real processes: {} cells.".format(
-          len(results), counts["survived"], counts["failed cleanly"], counts["lost"], wnv_unverified,
-          len(processes)))
+    p("Cells: {}. Survived: {}. Failed cleanly: {}. Left RAM or flash different from how they were found "
+      "(or lost otherwise): {}. WNV without passed verification: {}. Not struck (the run ended first): {}.".format(
+          len(results), counts["survived"], counts["failed cleanly"], counts["lost"], wnv_unverified, not_struck))
     p()
-    table(p, "fault", PHASES, rows, cell)
+    p("## Every fault in every phase of `vnhost calibrate --yes`")
     p()
-    p("`kill -9` after WNV, before the run cleared its journal: {} (the next command finds registers 23".format(
-        after_wnv["outcome"]))
-    p("and 44 holding what was verified and says the run finished). The power cut as WNV is answered")
-    p("(its reply lost, the device rebooted from flash): {} (flash {}: the device came back holding what".format(
-        power["outcome"], power["flash"]))
-    p("WNV wrote, and WNV was sent again). A device at another baud rate (`baud_mismatch=57600`): {}".format(
-        baud["outcome"]))
-    p("(found by baud detection).")
+    columns = PHASES + ("done",)
+    p("| fault | " + " | ".join(columns) + " |")
+    p("|---|" + "---|" * len(columns))
+    for fault in FAULTS + ("kill",):
+        row = [results.get("{} at {}".format(fault, phase)) if "{} at {}".format(fault, phase) in CELLS else "-"
+               for phase in columns]
+        p("| `{}` | {} |".format(fault, " | ".join(c if c == "-" else cell_text(c) for c in row)))
     p()
-    p("## Real processes")
+    p("## Inside write sequences, power cuts, two processes, a journal that fails")
     p()
-    p("A `vnhost sim` process (speed {}, a pseudo-terminal) outlives the vnhost processes run on it; the".format(
-        procmatrix.SPEED))
-    p("simulator holds its input after a given command line (`--hold-after`, to stop a command between")
-    p("two writes) and cuts its power on SIGUSR1. After each strike the next command is `vnhost info")
-    p("--state-dir D` (which completes the journal), then every touched register is read in RAM, the")
-    p("device power-cycled, and read again (flash). Exit codes: -9 killed, 143 SIGTERM. A cell whose")
-    p("run ended before its moment came (a calibration that failed first) says so: \"not struck\".")
-    p()
-    p("| cell | outcome | exit | WNVs received | seconds |")
-    p("|---|---|---|---|---|")
-    for name, r in processes.items():
-        said = "; ".join(r["differences"] + ([] if r["struck"] is True else [r["struck"]]))
-        p("| {} | {}{} | {} | {} | {:.0f} |".format(name, SHORT[r["outcome"]], ": " + said if said else "",
-                                                  r["exit_code"], r["wnv"], r["seconds"]))
+    p("| cell | outcome | WNVs received | seconds |")
+    p("|---|---|---|---|")
+    table_names = {"{} at {}".format(f, ph) for f in FAULTS + ("kill",) for ph in columns}
+    command_names = {n for n in CELLS if n.split(":")[0] in COMMANDS}
+    for name, r in results.items():
+        if name in table_names or name in command_names:
+            continue
+        p("| {} | {} | {} | {:.0f} |".format(name, cell_text(r), r["wnv"], r["seconds"]))
     p()
     p("## The other state-changing commands")
     p()
     p("Each fault strikes right after the command's first register write (the dry run, which writes")
-    p("nothing, as its collection begins; it runs on firmware 3.x, whose estimator is off, so that the")
-    p("output it leaves can be compared). `apply` writes a host fit without `--persist`; `restore` puts")
-    p("a backup back over a register 23 changed since.")
+    p("nothing, as its collection begins; it runs on firmware 3.x, whose estimator is off, the device")
+    p("turning from the start). `record --seconds 10`; `apply` writes a host fit without `--persist`;")
+    p("`restore` puts a backup back over a register 23 changed by hand since.")
     p()
-    table(p, "command", COMMAND_FAULTS, commands, cell)
+    p("| command | " + " | ".join(COMMAND_FAULTS) + " |")
+    p("|---|" + "---|" * len(COMMAND_FAULTS))
+    for command in COMMANDS:
+        row = [r for n, r in results.items() if n.split(":")[0] == command]
+        byname = {n.split(": ", 1)[1].split(" ")[0]: r for n, r in results.items() if n.split(":")[0] == command}
+        p("| `{}` | {} |".format(command, " | ".join(cell_text(byname.get(f)) for f in COMMAND_FAULTS)))
+        del row
     p()
     p("## Reading the tables")
     p()
@@ -181,6 +214,7 @@ def main():
     p("  the register decoders random field lists, the sample-file reader random text, and every typed")
     p("  CLI option bad values (exit 2) (`tests/test_hostile.py`, `tests/test_protocol.py`,")
     p("  `tests/test_solver.py`).")
+
 
 
 if __name__ == "__main__":

@@ -1,21 +1,25 @@
-"""The fault matrix of real processes: ``vnhost`` commands run as processes against a ``vnhost sim``
-process (a pseudo-terminal, real time) that outlives them, stopped where a fault can hurt most.
+"""The fault matrix, every cell a real process: ``vnhost`` commands run as processes against a
+``vnhost sim`` process (a pseudo-terminal under a stable symlink, real time) that outlives them,
+struck where a fault can hurt most.
 
 Each cell starts a simulator, reads every register vnhost touches (``TOUCHED``: RAM, and flash as it
-is at power-up), runs one command and strikes: ``SIGKILL`` as a phase begins (read from the
-command's own ``phase ...`` lines), ``SIGKILL`` inside a write sequence (the simulator holds its input
-after the n-th matching command line, ``vnhost sim --hold-after``, and says so), a power cut of the
-device after WNV (``SIGUSR1`` to the simulator; with the host killed too, or not), a second vnhost on
-the same device, a journal that cannot be written. Then the next command (``vnhost info --state-dir
-D``, which completes the journal of a killed run), then every touched register is read again, in RAM
-and, after a power cycle, in flash, and compared: a run that passed must hold its calibration in RAM
-and flash and everything else as found; any other must have left RAM and flash as found. A WNV the
+is at power-up), runs one command and strikes: each simulator fault switched on as a calibration
+phase begins (read from the command's own ``phase ...`` lines and passed to the simulator's
+``--control`` input: ``vnhost sim``'s fault options, ``vnhost.sim.control``), ``SIGKILL`` as a phase
+begins, ``SIGKILL`` or a fault inside a write sequence (the simulator holds its input after the
+n-th matching command line, ``vnhost sim --hold-after``, and says so), a power cut of the device
+after WNV (with the host killed too, or not), a second vnhost on the same device, a journal that
+cannot be written. Then the device is itself again (``heal``: plugged in, talking, no random
+faults), the next command runs (``vnhost info --state-dir D``, which completes the journal of a
+killed run), then every touched register is read again, in RAM and, after a power cycle, in
+flash, and compared: a run that passed must hold what it wrote in RAM (and in flash where it
+persisted) and everything else as found; any other must have left RAM and flash as found. A WNV the
 simulator received before the command said verification had passed (its ``phase persist`` line) is
 counted against it.
 
 ``CELLS`` names every cell; ``run(cell)`` runs one. Used by ``scripts/fault_matrix.py`` (all of
-them, for docs/faults.md) and by ``tests/test_fault_matrix.py`` (a few: each costs a process or
-three, and a full calibration on a pty takes 30 s of wall time).
+them, for docs/faults.md) and by ``tests/test_fault_matrix.py`` (a sample: each costs a process or
+three, and a full calibration on a pty takes 40 s of wall time).
 """
 
 import json
@@ -31,6 +35,7 @@ import time
 import numpy as np
 
 from vnhost.device import Device
+from vnhost.procedure.backup import BACKED_UP, backup_data, write_backup
 from vnhost.sim.truth import effective
 
 #: Every register a vnhost command may write (44 is compared field by field: HSIMode and
@@ -48,13 +53,18 @@ def _env(state):
 
 
 class Sim:
-    """``vnhost sim`` in a process: ``path``, its stdout lines in ``lines`` (held ..., wnv, power cycled)."""
+    """``vnhost sim`` in a process, served under the symlink ``path``; its stdout lines in ``lines``
+    (held ..., wnv, power cycled, control ...)."""
 
-    def __init__(self, *args):
-        self.proc = subprocess.Popen([sys.executable, "-m", "vnhost", "sim", "--speed", SPEED, "--motion-start",
-                                      "reset", "--events"] + list(args), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+    def __init__(self, link, *args):
+        args = list(args)
+        if "--motion-start" not in args:
+            args += ["--motion-start", "reset"]
+        self.proc = subprocess.Popen([sys.executable, "-m", "vnhost", "sim", "--speed", SPEED, "--events", "--control",
+                                      "--link", link] + args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
         self.path = self.proc.stdout.readline().strip()
+        assert self.path == link, "the simulator did not start: {}".format(self.proc.stderr.read()[-300:])
         self.lines = queue.Queue()
         self.seen = []
         threading.Thread(target=self._read, daemon=True).start()
@@ -94,8 +104,16 @@ class Sim:
     def release(self):
         self.proc.send_signal(signal.SIGUSR2)
 
+    def control(self, line):
+        """Tell the simulator ``line`` (``vnhost.sim.control``) and wait for its answer."""
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        answer = self.wait_for("control", 10)
+        assert answer == "control " + line, answer
+
     def stop(self):
         if self.proc.poll() is None:
+            self.proc.stdin.close()
             self.proc.send_signal(signal.SIGTERM)
         self.proc.wait(timeout=10)
 
@@ -170,81 +188,131 @@ def _until(lines, words, seen, seconds=120):
     return False
 
 
-#: name -> (the command's arguments after --port P, how it is struck, its argument)
+#: The phases of a calibration, in order (``done``: its end, after WNV, before its journal is cleared).
+PHASES = ("backup", "stream", "prepare", "reset", "collect", "stop", "solve", "apply", "verify", "persist")
+#: The simulator's faults (``vnhost.sim.control``): scheduled ones, and random ones at these rates.
+TIMED = ("noise_at", "reset_at", "silent_at", "close_at", "replug_at", "replug_lost")
+RATES = {"corrupt_rate": 0.05, "drop_rate": 0.2, "err_rate": 0.2, "delay_ms": 300.0}
+FAULTS = TIMED + tuple(RATES)
+COMMANDS = {"record": ["record", "--seconds", "10", "-o", "OUT"], "apply": ["apply", "SOLUTION"],
+            "restore": ["restore", "BACKUP"], "dry run": ["calibrate", "--dry-run", "--yes"]}
+COMMAND_FAULTS = ("none", "kill") + TIMED[1:]
+
+
+def _fault_line(fault):
+    return "fault {} {}".format(fault, RATES[fault]) if fault in RATES else "fault " + fault
+
+
+#: name -> (the command's arguments after --port P, how it is struck, its argument, the simulator's options)
 CELLS = {}
-for _phase in ("backup", "stream", "prepare", "reset", "collect", "stop", "solve", "apply", "verify", "persist",
-               "done"):
-    CELLS["kill at " + _phase] = (["calibrate", "--yes"], "kill_at_phase", _phase)
+for _fault in FAULTS:
+    for _phase in PHASES:
+        CELLS["{} at {}".format(_fault, _phase)] = (["calibrate", "--yes"], "fault_at_phase", (_phase, _fault), [])
+for _phase in PHASES + ("done",):
+    CELLS["kill at " + _phase] = (["calibrate", "--yes"], "kill_at_phase", _phase, [])
 CELLS.update({
-    "kill between the two writes of 44 (reset)": (["calibrate", "--yes"], "kill_held", "VNWRG,44#3"),
-    "kill between the writes of 23 and 44 (apply)": (["calibrate", "--yes"], "kill_held", "VNWRG,23#1"),
-    "kill as WNV is answered": (["calibrate", "--yes"], "kill_held", "VNWNV#1"),
+    "a device at another baud rate (57600)": (["calibrate", "--yes"], "none", None, ["--baud-mismatch", "57600"]),
+    "kill between the two writes of 44 (reset)": (["calibrate", "--yes"], "kill_held", "VNWRG,44#3", []),
+    "kill between the writes of 23 and 44 (apply)": (["calibrate", "--yes"], "kill_held", "VNWRG,23#1", []),
+    "kill as WNV is answered": (["calibrate", "--yes"], "kill_held", "VNWNV#1", []),
     "kill in the rollback (SIGTERM in verify, then kill after its first write)":
-        (["calibrate", "--yes"], "term_then_kill", "verify"),
-    "power cut after WNV": (["calibrate", "--yes"], "power_held", "VNWNV#1"),
-    "power cut after WNV, the host killed too": (["calibrate", "--yes"], "power_kill_held", "VNWNV#1"),
+        (["calibrate", "--yes"], "term_then_kill", "verify", []),
+    "power cut after WNV": (["calibrate", "--yes"], "power_held", "VNWNV#1", []),
+    "power cut after WNV, the host killed too": (["calibrate", "--yes"], "power_kill_held", "VNWNV#1", []),
     "two vnhost processes on one device (the second refused, the first then stopped by SIGTERM)":
-        (["calibrate", "--yes"], "second", "collect"),
-    "a journal that cannot be written (the record of WNV)": (["calibrate", "--yes"], "journal_fails", None),
-    "apply --persist, killed after its first write": (["apply", "SOLUTION", "--persist"], "kill_held", "VNWRG,23#1"),
-    "apply --persist, killed as WNV is answered": (["apply", "SOLUTION", "--persist"], "kill_held", "VNWNV#1"),
-    "register write 44, killed after it": (["register", "write", "44", "0", "1", "4"], "kill_held", "VNWRG,44#1"),
-    "record, killed after its first write": (["record", "--seconds", "3", "-o", "OUT"], "kill_held", "VNWRG,44#1"),
-    "record, killed while recording": (["record", "--seconds", "30", "-o", "OUT"], "kill_at_log", "recording"),
+        (["calibrate", "--yes"], "second", "collect", []),
+    "a journal that cannot be written (the record of WNV)": (["calibrate", "--yes"], "journal_fails", None, []),
+    "apply --persist, killed after its first write":
+        (["apply", "SOLUTION", "--persist"], "kill_held", "VNWRG,23#1", []),
+    "apply --persist, killed as WNV is answered": (["apply", "SOLUTION", "--persist"], "kill_held", "VNWNV#1", []),
+    "register write 44, killed after it": (["register", "write", "44", "0", "1", "4"], "kill_held", "VNWRG,44#1", []),
+    "record, killed while recording": (["record", "--seconds", "30", "-o", "OUT"], "kill_at_log", "recording", []),
 })
+for _command, _args in COMMANDS.items():
+    # each fault right after the command's first register write (the dry run, which writes nothing, as
+    # its collection begins: on firmware 3.x, whose estimator is off, the device turning from the start)
+    _sim = ["--profile", "fw3", "--motion-start", "0"] if _command == "dry run" else []
+    for _fault in COMMAND_FAULTS:
+        _name = "{}: {}".format(_command, _fault if _fault == "none" else _fault + " after its first write"
+                                if _command != "dry run" else _fault + " as collection begins")
+        if _fault == "none":
+            CELLS[_name] = (_args, "none", None, _sim)
+        elif _command == "dry run":
+            CELLS[_name] = (_args, "kill_at_phase" if _fault == "kill" else "fault_at_phase",
+                            "collect" if _fault == "kill" else ("collect", _fault), _sim)
+        else:     # (restore's setup writes register 23 once before it)
+            _hold = "VNWRG#2" if _command == "restore" else "VNWRG#1"
+            CELLS[_name] = (_args, "kill_held" if _fault == "kill" else "fault_held",
+                            _hold if _fault == "kill" else (_hold, _fault), _sim)
 
 _SOLUTION = {"C": [[1.02, 0.01, 0.0], [0.01, 0.98, 0.0], [0.0, 0.0, 1.01]], "B": [0.05, -0.03, 0.02], "units": "G"}
+_HELD = ("kill_held", "power_held", "power_kill_held", "fault_held")
 
 
 def run(name, seed=3):
     """Run the cell ``name`` (see CELLS); returns a dict: the outcome (survived, failed cleanly or
     lost), the command's exit code, what differs, the WNVs the device received and whether the
     command had reached ``phase persist`` (verification passed) before the first of them."""
-    args, how, where = CELLS[name]
+    args, how, where, sim_args = CELLS[name]
     with tempfile.TemporaryDirectory(prefix="vnhost-procmatrix-") as scratch:
         state = os.path.join(scratch, "state")
-        args = [os.path.join(scratch, "solution.json") if a == "SOLUTION" else
-                os.path.join(scratch, "out.csv") if a == "OUT" else a for a in args]
-        with open(os.path.join(scratch, "solution.json"), "w") as f:
+        files = {"SOLUTION": os.path.join(scratch, "solution.json"), "OUT": os.path.join(scratch, "out.csv"),
+                 "BACKUP": os.path.join(scratch, "backup.json")}
+        args = [files.get(a, a) for a in args]
+        with open(files["SOLUTION"], "w") as f:
             json.dump(_SOLUTION, f)
-        hold = ["--hold-after", where] if how in ("kill_held", "power_held", "power_kill_held") else []
-        if how == "term_then_kill":
+        hold = []
+        if how in _HELD:
+            hold = ["--hold-after", where[0] if how == "fault_held" else where]
+        elif how == "term_then_kill":
             hold = ["--hold-after", "VNWRG,23#2"]      # the rollback's first write (23 is written once before)
-        sim = Sim("--seed", str(seed), *hold)
+        sim = Sim(os.path.join(scratch, "usb-VectorNav-sim"), "--seed", str(seed), *(hold + sim_args))
         try:
-            return _cell(name, sim, args, how, where, state)
+            return _cell(sim, args, how, where, state, files)
         finally:
             sim.stop()
 
 
-def _cell(name, sim, args, how, where, state):
-    before, generation = registers(sim.path)
-    if how == "journal_fails":
-        os.makedirs(state)
-        open(os.path.join(state, "flash"), "w").close()   # where the record of WNV goes: a file
-    proc = _start(args + ["--port", sim.path], state)
-    lines, seen = queue.Queue(), []
-    _watch(proc, lines)
-    second, struck = None, False
-    if how == "kill_at_phase":
-        if _until(lines, "phase " + where, seen, WAIT):
+def _restore_setup(sim, backup):
+    """A backup of the device as it is, then register 23 changed by hand since: restore puts the
+    backup back. Returns the registers the backup holds."""
+    with Device.open(sim.path) as device:
+        saved = {cls: device.read_register(cls) for cls in BACKED_UP}
+        os.rename(write_backup(os.path.dirname(backup), backup_data(device.info, saved)), backup)
+        device.write_register(type(saved[BACKED_UP[0]])(((1.01, 0, 0), (0, 0.99, 0), (0, 0, 1.0)), (0.02, -0.01, 0.0)))
+
+
+def _strike(sim, proc, how, where, state, lines, seen):
+    """Strike the command ``proc`` as ``how`` says; returns (struck, the second vnhost's result)."""
+    if how in ("kill_at_phase", "fault_at_phase"):
+        phase = where if how == "kill_at_phase" else where[0]
+        if not _until(lines, "phase " + phase, seen, WAIT):
+            return False, None
+        if how == "kill_at_phase":
             proc.send_signal(signal.SIGKILL)
-            struck = True
-    elif how == "kill_at_log":
+        else:
+            sim.control(_fault_line(where[1]))
+        return True, None
+    if how == "kill_at_log":
         if _until(lines, where, seen, WAIT):
             time.sleep(1.0)
             proc.send_signal(signal.SIGKILL)
-            struck = True
-    elif how in ("kill_held", "power_held", "power_kill_held"):
-        if sim.wait_for("held", WAIT, proc):
-            struck = True
-            if how != "power_held":
+            return True, None
+        return False, None
+    if how in _HELD:
+        struck = bool(sim.wait_for("held", WAIT, proc))
+        if struck:
+            if how == "fault_held":
+                sim.control(_fault_line(where[1]))
+            elif how != "power_held":
                 proc.send_signal(signal.SIGKILL)
                 proc.wait(timeout=30)
-            if how != "kill_held":
+            if how in ("power_held", "power_kill_held"):
                 sim.power_cycle()
         sim.release()
-    elif how == "term_then_kill":
+        return struck, None
+    if how == "term_then_kill":
+        struck = False
         if _until(lines, "phase " + where, seen, WAIT):
             time.sleep(1.0)
             proc.send_signal(signal.SIGTERM)
@@ -253,18 +321,36 @@ def _cell(name, sim, args, how, where, state):
                 proc.send_signal(signal.SIGKILL)
                 proc.wait(timeout=30)
         sim.release()
-    elif how == "second":
-        if _until(lines, "phase " + where, seen, WAIT):
-            struck = True
-            second = subprocess.run([sys.executable, "-m", "vnhost", "calibrate", "--yes", "--port", sim.path],
-                                    capture_output=True, text=True, env=_env(state + "-2"), timeout=60)
-            proc.send_signal(signal.SIGTERM)      # then the first stopped as systemd stops a unit: 143, restored
+        return struck, None
+    if how == "second":
+        if not _until(lines, "phase " + where, seen, WAIT):
+            return False, None
+        second = subprocess.run([sys.executable, "-m", "vnhost", "calibrate", "--yes", "--port", sim.path],
+                                capture_output=True, text=True, env=_env(state + "-2"), timeout=60)
+        proc.send_signal(signal.SIGTERM)      # then the first stopped as systemd stops a unit: 143, restored
+        return True, second
+    return how == "none", None
+
+
+def _cell(sim, args, how, where, state, files):
+    start, generation = registers(sim.path)         # RAM as the device powered up: flash
+    restore = args[0] == "restore"
+    if restore:
+        _restore_setup(sim, files["BACKUP"])
+    before, _ = registers(sim.path) if restore else (start, generation)
+    if how == "journal_fails":
+        os.makedirs(state)
+        open(os.path.join(state, "flash"), "w").close()   # where the record of WNV goes: a file
+    proc = _start(args + ["--port", sim.path], state)
+    lines, seen = queue.Queue(), []
+    _watch(proc, lines)
+    struck, second = _strike(sim, proc, how, where, state, lines, seen)
     out, err = proc.communicate(timeout=WAIT)
     while _until(lines, "\0", seen, 0.5):
         pass
-    seen += (err or "").splitlines()
     struck = struck or how == "journal_fails" and "cannot record WNV" in "\n".join(seen)
     code = proc.returncode
+    sim.control("heal")      # plugged in again, talking, no random faults: the next command can run
     folder = os.path.join(state, "journal")
     journal_before = [n for n in os.listdir(folder) if n.endswith(".json")] if os.path.isdir(folder) else []
     after_cmd = subprocess.run([sys.executable, "-m", "vnhost", "info", "--port", sim.path, "--json", "--state-dir",
@@ -272,35 +358,58 @@ def _cell(name, sim, args, how, where, state):
     ram, _ = registers(sim.path)
     sim.power_cycle()
     flash, _ = registers(sim.path)
-    passed = code == 0
-    calibrate = args[0] == "calibrate"
     wnv_lines = [line for line in sim.drain() if line.startswith("wnv")]
+    dry = "--dry-run" in args
+    calibrate = args[0] == "calibrate" and not dry
+    persist = calibrate or "--persist" in args
     verified_first = any("phase persist" in line for line in seen) or not calibrate
     # killed once its run had ended (verified, WNV sent, the journal cleared): nothing left to complete
     # (one WNV: a rollback after WNV would have sent a second)
     ended = calibrate and len(wnv_lines) == 1 and verified_first and any("phase done" in line for line in seen) \
         and not journal_before
     finished = "recognised as finished" in after_cmd.stderr or ended
-    changes = args[0] in ("apply", "register")      # their success leaves what they wrote
-    if passed or finished:
-        differ = differences(before, ram, generation, calibrated=calibrate or changes) + \
-            ["flash: " + d for d in differences(ram, flash, generation)]
-        if args[0] == "register":
-            differ = [d for d in differ if not d.startswith("flash")]   # a register write is RAM only
-        if calibrate and not finished and '"persisted": true' not in out and "written to flash" not in out:
-            differ.append("passed without writing to flash")
+    differ = []
+    if code == 0 or finished:
+        wrote = calibrate or args[0] in ("apply", "register")         # what their success leaves in RAM
+        differ += differences(start if restore else before, ram, generation, calibrated=wrote)
+        if persist:       # flash holds what RAM holds
+            differ += ["flash: " + d for d in differences(ram, flash, generation)]
+            if calibrate and not finished and '"persisted": true' not in out and "written to flash" not in out:
+                differ.append("passed without writing to flash")
+        else:             # flash as the device powered up
+            differ += ["flash: " + d for d in differences(start, flash, generation)]
     else:
-        differ = differences(before, ram, generation) + ["flash: " + d for d in differences(before, flash, generation)]
-    journal_left = os.listdir(os.path.join(state, "journal")) if os.path.isdir(os.path.join(state, "journal")) else []
+        differ += differences(before, ram, generation) + ["flash: " + d for d in differences(start, flash, generation)]
+    if (dry or not persist) and wnv_lines:
+        differ.append("WNV from a command that does not persist")
+    journal_left = os.listdir(folder) if os.path.isdir(folder) else []
     if journal_left:
         differ.append("journal left: {}".format(journal_left))
     if second is not None and second.returncode != 75:
         differ.append("the second vnhost exited {} (not 75): {}".format(second.returncode, second.stderr[-200:]))
     if how == "second" and code != 143:
         differ.append("SIGTERM gave {}, not 143".format(code))
+    if code not in (0, 2, 65, 66, 69, 70, 74, 75, 76, 78, 130, 143, KILLED):
+        differ.append("exit code {}".format(code))
+    if "Traceback" in err:
+        differ.append("a traceback: " + err.strip().splitlines()[-1][:160])
     lost = bool(differ) or (wnv_lines and not verified_first) or after_cmd.returncode != 0
-    outcome = "lost" if lost else "survived" if passed or finished else "failed cleanly"
-    return {"cell": name, "outcome": outcome, "exit_code": code, "differences": differ, "wnv": len(wnv_lines),
-            "struck": struck_words(struck, seen),
+    outcome = "lost" if lost else "survived" if code == 0 or finished else "failed cleanly"
+    return {"outcome": outcome, "exit_code": code, "differences": differ, "wnv": len(wnv_lines),
+            "struck": struck_words(struck, seen + (err or "").splitlines()),
             "wnv_unverified": bool(wnv_lines and not verified_first), "next": after_cmd.stderr.strip()[-300:],
-            "second": None if second is None else second.returncode}
+            "second": None if second is None else second.returncode,
+            "reason": _reason(out, err)}
+
+
+def _reason(out, err):
+    """The reason a run gave for its end (its report's ``status: failed (REASON)``, else the first
+    words of its last ``error:`` line), for the table."""
+    import re
+    found = re.search(r"^status: \w+ \((\w+)\)", out or "", re.M)
+    if found:
+        return found.group(1)
+    for line in reversed((err or "").splitlines()):
+        if "error:" in line:
+            return line.split("error:", 1)[1].split(": ")[0].strip()[:60]
+    return ""
