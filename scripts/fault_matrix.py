@@ -9,6 +9,7 @@ unwritable; the other state-changing commands under the same faults) and print d
 
 import argparse
 import concurrent.futures
+import json
 import os
 import subprocess
 import sys
@@ -46,8 +47,23 @@ def _commit():
                                                                                        "--untracked-files=no") else "")
 
 
-def run_all(names, jobs):
-    results = {}
+def order(names):
+    """The cells in the order they are run: the write sequences, power cuts and other commands first,
+    then the kills, then the faults in the phases where they do most; so that a run cut short has
+    covered every kind of strike."""
+    late = ("backup", "stream", "prepare", "reset", "stop", "solve")
+    def key(name):
+        phased = " at " in name and name.split(" at ")[1] in PHASES + ("done",)
+        if not phased:
+            return (0, 0)
+        if name.startswith("kill at"):
+            return (1, 0)
+        return (3 if name.split(" at ")[1] in late else 2, 0)
+    return sorted(names, key=key)
+
+
+def run_all(names, jobs, log=None):
+    results, t0 = {}, time.time()
 
     def one(name):
         t = time.time()
@@ -58,22 +74,39 @@ def run_all(names, jobs):
                  "wnv": 0, "struck": True, "wnv_unverified": False, "reason": ""}
         r["seconds"] = time.time() - t
         print("{:.0f} s  {}: {}".format(r["seconds"], name, cell_text(r)), file=sys.stderr, flush=True)
+        if log:
+            with open(log, "a") as f:
+                f.write(json.dumps({"cell": name, "result": r, "elapsed": time.time() - t0, "jobs": jobs,
+                                    "commit": _commit()}) + "\n")
         return name, r
     with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
-        for name, r in pool.map(one, names):
+        for name, r in pool.map(one, order(names)):
             results[name] = r
-    return results
+    return {n: results[n] for n in names if n in results}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="cells run at once (each mostly waits on real time)")
     parser.add_argument("--only", default=None, help="run only the cells whose name holds this")
+    parser.add_argument("--log", default=None, help="append each cell's result to this file (JSON lines) as it ends")
+    parser.add_argument("--from-log", default=None, help="print the tables of a --log file instead of running "
+                        "(a run cut short: the cells it did not reach say so)")
     a = parser.parse_args()
     names = [n for n in CELLS if a.only is None or a.only in n]
-    start = time.time()
-    results = run_all(names, a.jobs)
-    seconds = time.time() - start
+    if a.from_log:
+        with open(a.from_log) as f:
+            entries = [json.loads(line) for line in f if line.strip()]
+        done = {e["cell"]: e["result"] for e in entries}
+        results = {n: done[n] for n in names if n in done}
+        seconds = max([e.get("elapsed", 0.0) for e in entries] or [0.0])
+        a.jobs = entries[0].get("jobs", a.jobs) if entries else a.jobs
+        commit = entries[0].get("commit") if entries else None
+    else:
+        start = time.time()
+        results = run_all(names, a.jobs, a.log)
+        seconds = time.time() - start
+        commit = _commit()
     counts = {k: sum(1 for r in results.values() if r["outcome"] == k) for k in SHORT}
     wnv_unverified = sum(1 for r in results.values() if r.get("wnv_unverified"))
     not_struck = sum(1 for r in results.values() if r["struck"] is not True)
@@ -83,9 +116,13 @@ def main():
     p("Every cell a real process: a `vnhost sim` process (speed {}, seed 3, a pseudo-terminal under a".format(
         procmatrix.SPEED))
     p("stable symlink, as `/dev/serial/by-id` names a USB adapter) that outlives the vnhost processes run")
-    p("on it. Made by `python scripts/fault_matrix.py --jobs {}` at commit {} in {:.0f} s ({} cells at".format(
-        a.jobs, _commit(), seconds, len(results)))
-    p("once); a sample of it runs in the normal test suite (`tests/test_fault_matrix.py`).")
+    p("on it. Made by `python scripts/fault_matrix.py --jobs {0} --log LOG` at commit {1} in {2:.0f} s ({3} cells,".format(
+        a.jobs, commit, seconds, len(results)))
+    p("{} at a time, on a shared two-core machine); a sample of it runs in the normal test suite".format(a.jobs))
+    p("(`tests/test_fault_matrix.py`).")
+    if len(results) < len(names):
+        p("This run was cut short: {} of the {} cells ran (the others say \"not run\").".format(
+            len(results), len(names)))
     p()
     p("How a cell strikes: each simulator fault is passed to the simulator's control input (`vnhost sim")
     p("--control`: `fault NAME`) as the calibration's own `phase ...` line for the phase is read, and")

@@ -118,14 +118,22 @@ class Sim:
         self.proc.wait(timeout=10)
 
 
-def registers(path):
-    """Every touched register's wire numbers, as the device reads now."""
-    with Device.open(path) as device:
-        values = {}
-        for reg in TOUCHED:
-            value = device.read_optional(reg)
-            values[reg] = None if value is None else list(value.flat())
-        return values, device.generation
+def registers(path, attempts=4):
+    """Every touched register's wire numbers, as the device reads now. The harness's own reads are
+    tried again on a loaded machine (a read that timed out is no finding about the command judged)."""
+    from vnhost.errors import VnhostError
+    for attempt in range(attempts):
+        try:
+            with Device.open(path) as device:
+                values = {}
+                for reg in TOUCHED:
+                    value = device.read_optional(reg)
+                    values[reg] = None if value is None else list(value.flat())
+                return values, device.generation
+        except VnhostError:
+            if attempt == attempts - 1:
+                raise
+            time.sleep(1.0)
 
 
 def _output(regs, generation):
@@ -353,8 +361,11 @@ def _cell(sim, args, how, where, state, files):
     sim.control("heal")      # plugged in again, talking, no random faults: the next command can run
     folder = os.path.join(state, "journal")
     journal_before = [n for n in os.listdir(folder) if n.endswith(".json")] if os.path.isdir(folder) else []
-    after_cmd = subprocess.run([sys.executable, "-m", "vnhost", "info", "--port", sim.path, "--json", "--state-dir",
-                                state], capture_output=True, text=True, env=_env(state), timeout=60)
+    for _ in range(3):     # the next command that reaches the device (one that timed out on a loaded machine: again)
+        after_cmd = subprocess.run([sys.executable, "-m", "vnhost", "info", "--port", sim.path, "--json",
+                                    "--state-dir", state], capture_output=True, text=True, env=_env(state), timeout=60)
+        if after_cmd.returncode != 69:
+            break
     ram, _ = registers(sim.path)
     sim.power_cycle()
     flash, _ = registers(sim.path)

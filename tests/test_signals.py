@@ -93,3 +93,53 @@ def test_interrupted_is_built_from_its_message_alone():
     assert Interrupted("stopped by the host").signum == signal.SIGINT
     assert Interrupted("interrupted (SIGTERM)").signum == signal.SIGTERM
     assert exit_code(Interrupted(signal.SIGTERM)) == 143 and str(Interrupted(signal.SIGINT)).startswith("interrupted")
+
+
+# ---- as a new user meets it: Ctrl-C at a terminal, each command a real process on `vnhost sim` ----
+
+_LISTENS = [
+    (["stream", "--seconds", "60"], "stdout"),            # the output as it comes
+    (["check", "--seconds", "60"], "checking"),           # the check's listen
+    (["record", "--seconds", "60", "-o", "OUT"], "recording"),
+    (["calibrate", "--yes"], "phase collect"),            # collection
+]
+
+
+def test_ctrl_c_in_any_listen_of_a_real_process_exits_130_with_the_output_as_found(tmp_path):
+    """SIGINT, as Ctrl-C sends it, to each command that listens, once it is listening: 130, and every
+    register vnhost touches (RAM) as it was before, no WNV; one `vnhost sim` outlives them all. Then
+    calibrate again with no output at all yet (register 6 off: its listen for a stream): 130, not 69."""
+    import subprocess
+    import sys
+    import time
+    import procmatrix
+    state = str(tmp_path / "state")
+    sim = procmatrix.Sim(str(tmp_path / "usb-sim"), "--seed", "3")   # still until its estimator is reset: 47 holds
+    try:
+        before, generation = procmatrix.registers(sim.path)
+        for args, marker in _LISTENS + [(["calibrate", "--yes"], "phase stream")]:
+            if marker == "phase stream":      # no output yet: the stream's listen
+                with Device.open(sim.path) as device:
+                    device.write_register(type(device.read_register(6))(0))
+                before, _ = procmatrix.registers(sim.path)
+            args = [str(tmp_path / "out.csv") if a == "OUT" else a for a in args]
+            proc = subprocess.Popen([sys.executable, "-m", "vnhost"] + args + ["--port", sim.path],
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    env=procmatrix._env(state))
+            stream = proc.stdout if marker == "stdout" else proc.stderr
+            deadline, line = time.monotonic() + 60, ""
+            while (marker != "stdout" and marker not in line) and time.monotonic() < deadline:
+                line = stream.readline()
+                assert line or proc.poll() is None, (args, "ended before listening")
+            if marker == "stdout":
+                assert stream.readline(), args
+            time.sleep(0.5)
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=60)
+            after, _ = procmatrix.registers(sim.path)
+            assert proc.returncode == 130, (args, proc.returncode, err[-400:])
+            assert "Traceback" not in err, err
+            assert procmatrix.differences(before, after, generation) == [], (args, err[-400:])
+        assert not [line for line in sim.drain() if line.startswith("wnv")]
+    finally:
+        sim.stop()
