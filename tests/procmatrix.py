@@ -115,7 +115,12 @@ class Sim:
         if self.proc.poll() is None:
             self.proc.stdin.close()
             self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(timeout=10)
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:     # never left behind, whatever became of it
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+            raise
 
 
 def registers(path, attempts=4):

@@ -18,6 +18,7 @@ import termios
 import tty
 
 BACKLOG = 4096
+MAX_STEP = 0.25       # simulated seconds of work per turn of the serving loop, at most
 _TIOCINQ = getattr(termios, "TIOCINQ", getattr(termios, "FIONREAD", 0x541B))
 _SPEEDS = {getattr(termios, "B%d" % rate): rate
            for rate in (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
@@ -55,7 +56,7 @@ class PtyServer:
         """Run until ``should_stop()`` is true (checked at least every 0.2 s of wall time) or the
         simulated device is unplugged (``close_at``): then both sides of the pty are closed."""
         while not should_stop():
-            now = self.clock.now()
+            now = self._now()
             self.engine.host_baud = self._host_baud()
             self._send(self.engine.output(now))
             if self.engine.closed:
@@ -64,7 +65,7 @@ class PtyServer:
                     return
                 continue
             wait = (self.engine.next_event() - self.clock.now()) / self.clock.speed
-            wait = min(max(wait, 0.0), 0.2)
+            wait = 0.0 if now < self.clock.now() - MAX_STEP / 2 else min(max(wait, 0.0), 0.2)   # behind: catch up
             try:
                 readable, _, _ = select.select([self.master], [], [], wait)
             except InterruptedError:
@@ -72,7 +73,13 @@ class PtyServer:
             if readable:
                 data = self._read()
                 if data:
-                    self.engine.receive(data, self.clock.now())
+                    self.engine.receive(data, self._now())
+
+    def _now(self):
+        """The simulated time to serve up to: the clock's, but never more than ``MAX_STEP`` past the
+        device's own, so that a starved process (a loaded machine) catches up in short turns, each
+        followed by its signals and input, instead of one turn that grows longer than it serves."""
+        return min(self.clock.now(), max(self.engine.last_time, 0.0) + MAX_STEP)
 
     def _plugged_in_again(self, should_stop):
         """Wait, unplugged, until the device is plugged in again (True) or told to stop (False)."""
