@@ -62,8 +62,8 @@ def order(names):
     return sorted(names, key=key)
 
 
-def run_all(names, jobs, log=None):
-    results, t0 = {}, time.time()
+def run_all(names, jobs, log=None, offset=0.0):
+    results, t0 = {}, time.time() - offset
 
     def one(name):
         t = time.time()
@@ -90,6 +90,8 @@ def main():
     parser.add_argument("--jobs", type=int, default=2, help="cells run at once (each mostly waits on real time)")
     parser.add_argument("--only", default=None, help="run only the cells whose name holds this")
     parser.add_argument("--log", default=None, help="append each cell's result to this file (JSON lines) as it ends")
+    parser.add_argument("--resume", action="store_true", help="with --log: run only the cells the log does not hold yet "
+                        "(a run stopped and started again), then print the tables of the whole log")
     parser.add_argument("--from-log", default=None, help="print the tables of a --log file instead of running "
                         "(a run cut short: the cells it did not reach say so)")
     a = parser.parse_args()
@@ -102,6 +104,16 @@ def main():
         seconds = max([e.get("elapsed", 0.0) for e in entries] or [0.0])
         a.jobs = entries[0].get("jobs", a.jobs) if entries else a.jobs
         commit = entries[0].get("commit") if entries else None
+    elif a.resume and a.log and os.path.exists(a.log):
+        with open(a.log) as f:
+            entries = [json.loads(line) for line in f if line.strip()]
+        done = {e["cell"]: e["result"] for e in entries}
+        start = time.time()
+        done.update(run_all([n for n in names if n not in done], a.jobs, a.log, offset=max(
+            [e.get("elapsed", 0.0) for e in entries] or [0.0])))
+        results = {n: done[n] for n in names if n in done}
+        seconds = time.time() - start + max([e.get("elapsed", 0.0) for e in entries] or [0.0])
+        commit = _commit()
     else:
         start = time.time()
         results = run_all(names, a.jobs, a.log)

@@ -262,10 +262,12 @@ _SOLUTION = {"C": [[1.02, 0.01, 0.0], [0.01, 0.98, 0.0], [0.0, 0.0, 1.01]], "B":
 _HELD = ("kill_held", "power_held", "power_kill_held", "fault_held")
 
 
-def run(name, seed=3):
+def run(name, seed=3, next_command=True):
     """Run the cell ``name`` (see CELLS); returns a dict: the outcome (survived, failed cleanly or
     lost), the command's exit code, what differs, the WNVs the device received and whether the
-    command had reached ``phase persist`` (verification passed) before the first of them."""
+    command had reached ``phase persist`` (verification passed) before the first of them.
+    ``next_command=False`` leaves out the next command (a killed run is then never completed: the
+    judge must call it lost)."""
     args, how, where, sim_args = CELLS[name]
     with tempfile.TemporaryDirectory(prefix="vnhost-procmatrix-") as scratch:
         state = os.path.join(scratch, "state")
@@ -281,7 +283,7 @@ def run(name, seed=3):
             hold = ["--hold-after", "VNWRG,23#2"]      # the rollback's first write (23 is written once before)
         sim = Sim(os.path.join(scratch, "usb-VectorNav-sim"), "--seed", str(seed), *(hold + sim_args))
         try:
-            return _cell(sim, args, how, where, state, files)
+            return _cell(sim, args, how, where, state, files, next_command)
         finally:
             sim.stop()
 
@@ -345,7 +347,7 @@ def _strike(sim, proc, how, where, state, lines, seen):
     return how == "none", None
 
 
-def _cell(sim, args, how, where, state, files):
+def _cell(sim, args, how, where, state, files, next_command=True):
     start, generation = registers(sim.path)         # RAM as the device powered up: flash
     restore = args[0] == "restore"
     if restore:
@@ -366,7 +368,8 @@ def _cell(sim, args, how, where, state, files):
     sim.control("heal")      # plugged in again, talking, no random faults: the next command can run
     folder = os.path.join(state, "journal")
     journal_before = [n for n in os.listdir(folder) if n.endswith(".json")] if os.path.isdir(folder) else []
-    for _ in range(3):     # the next command that reaches the device (one that timed out on a loaded machine: again)
+    after_cmd = subprocess.CompletedProcess([], 0, "", "")     # (none, with next_command=False)
+    for _ in range(3 if next_command else 0):   # the next command that reaches the device (again if it found none)
         after_cmd = subprocess.run([sys.executable, "-m", "vnhost", "info", "--port", sim.path, "--json",
                                     "--state-dir", state], capture_output=True, text=True, env=_env(state), timeout=60)
         if after_cmd.returncode != 69:

@@ -3,18 +3,58 @@ fault in every phase either survives or fails cleanly; nothing is lost, in RAM o
 any register vnhost touches (for a killed process or a device that went away: once the next vnhost
 command has opened the device), and no WNV is sent unless verification passed.
 
-The whole matrix is ``scripts/fault_matrix.py`` (docs/faults.md); here a sample of it, chosen to
-keep its share of the suite small: every fault in the phases where it does most (collection, the
-solution just written, verification, WNV), a kill at every phase boundary, the other commands, and
-three cells of real processes (``procmatrix``: each a ``vnhost sim`` and two or three vnhost
-processes)."""
+The whole matrix is ``scripts/fault_matrix.py`` (docs/faults.md), every cell a real process
+(``procmatrix``); here a sample of its cells, one of each kind of strike, the cheapest of each
+kind (a full calibration on a pty takes 40 s of wall time, so the calibrations struck here are
+struck early), and the judge's own ability to fail. Then a few in-process cells (``faultmatrix``,
+virtual time) for what only a whole calibration reaches: a fault in verification, a power cut as
+WNV is answered, a kill after WNV."""
 
 import pytest
 
-from faultmatrix import COMMAND_FAULTS, COMMANDS, FAULTS, KILLED, PHASES, run_case, run_command, run_killed_after_wnv
 import procmatrix
+from faultmatrix import KILLED, run_case, run_killed_after_wnv
 
-SAMPLE_PHASES = ("collect", "apply", "verify", "persist")
+SAMPLE = (
+    "kill between the two writes of 44 (reset)",          # calibrate killed inside a write sequence
+    "kill at stream",                                      # SIGKILL at a phase boundary
+    "register write 44, killed after it",
+    "apply --persist, killed as WNV is answered",          # flash written, then put back by the next command
+    "restore: kill after its first write",
+    "record: reset_at after its first write",              # a simulator fault through vnhost sim --control
+    "apply: replug_lost after its first write",            # the cable pulled, the device back from flash
+    "two vnhost processes on one device (the second refused, the first then stopped by SIGTERM)",
+)
+
+
+@pytest.mark.parametrize("cell", SAMPLE)
+def test_real_processes(cell):
+    result = procmatrix.run(cell)
+    assert result["struck"] is True, result
+    assert result["outcome"] in ("survived", "failed cleanly") and not result["wnv_unverified"], result
+
+
+def test_the_judge_calls_a_killed_run_that_nobody_completed_lost():
+    """Without the next command a register write killed after its write leaves 44 changed and its
+    journal behind: the same cell, judged the same way, must say so."""
+    result = procmatrix.run("register write 44, killed after it", next_command=False)
+    assert result["outcome"] == "lost", result
+    assert any(d.startswith("44 HSIMode") for d in result["differences"]), result
+    assert any(d.startswith("journal left") for d in result["differences"]), result
+
+
+def test_differences_sees_every_register_it_compares():
+    regs = {5: [115200], 6: [14], 7: [40], 23: [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], 30: [0, 0, 0, 0, 1, 0, 1],
+            44: [1, 3, 5], 47: [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], 75: [0, 0, 0], 76: [0, 0, 0], 77: [0, 0, 0]}
+    assert procmatrix.differences(regs, regs, 2) == []
+    for reg, value in ((5, [921600]), (6, [0]), (7, [200]), (30, [0, 0, 0, 0, 3, 0, 1]), (75, [1, 0, 0]),
+                       (44, [0, 3, 5]), (44, [1, 3, 4]), (23, [1, 0, 0, 0, 1, 0, 0, 0, 1, 0.1, 0, 0])):
+        changed = {**regs, reg: value}
+        said = procmatrix.differences(regs, changed, 2)
+        assert said, (reg, value)
+    # a calibration may change 23 and 44, nothing else
+    assert procmatrix.differences(regs, {**regs, 23: [1.02] + regs[23][1:], 44: [0, 1, 5]}, 2, calibrated=True) == []
+    assert procmatrix.differences(regs, {**regs, 6: [0]}, 2, calibrated=True)
 
 
 def _judge(result):
@@ -26,52 +66,17 @@ def _judge(result):
         assert result["wnv"]
 
 
-@pytest.mark.parametrize("phase", SAMPLE_PHASES)
-@pytest.mark.parametrize("fault", [f for f in FAULTS if f != "kill"])
-def test_fault_in_phase(fault, phase):
-    _judge(run_case(phase, fault))
+@pytest.mark.parametrize("fault", ("reset_at", "replug_lost"))
+def test_in_process_a_reset_in_verification_fails_cleanly(fault):
+    _judge(run_case("verify", fault))
 
 
-@pytest.mark.parametrize("phase", PHASES)
-def test_kill_at_every_phase_boundary(phase):
-    _judge(run_case(phase, "kill"))
-
-
-def test_a_power_cut_as_wnv_is_answered_is_ridden_out_with_flash_holding_the_calibration():
+def test_in_process_a_power_cut_as_wnv_is_answered_is_ridden_out_with_flash_holding_the_calibration():
     result = run_case("persist", "power_after_wnv")
     _judge(result)
     assert result["outcome"] == "survived" and result["flash"] == "written", result
 
 
-@pytest.mark.parametrize("phase", ("collect", "stop"))
-@pytest.mark.parametrize("fault", ("reset_at", "replug_lost"))
-def test_a_reset_or_a_replug_before_the_solution_is_applied_is_ridden_out(fault, phase):
-    assert run_case(phase, fault)["outcome"] == "survived"
-
-
-def test_a_run_killed_after_wnv_is_recognised_as_finished():
+def test_in_process_a_run_killed_after_wnv_is_recognised_as_finished():
     result = run_killed_after_wnv()
     assert result["outcome"] == "survived", result
-
-
-@pytest.mark.parametrize("fault", [f for f in COMMAND_FAULTS if f in ("none", "kill", "reset_at", "replug_lost")])
-@pytest.mark.parametrize("command", COMMANDS)
-def test_other_commands_keep_the_output_as_found(command, fault):
-    result = run_command(command, fault)
-    assert result["outcome"] in ("survived", "failed cleanly"), result
-    if fault == "none":
-        assert result["outcome"] == "survived", result
-
-
-def test_a_device_at_another_baud_rate_is_found_and_calibrated():
-    assert run_case("backup", None, baud_mismatch=57600)["outcome"] == "survived"
-
-
-@pytest.mark.parametrize("cell", [
-    "kill between the two writes of 44 (reset)",
-    "register write 44, killed after it",
-    "two vnhost processes on one device (the second refused, the first then stopped by SIGTERM)",
-])
-def test_real_processes(cell):
-    result = procmatrix.run(cell)
-    assert result["outcome"] in ("survived", "failed cleanly") and not result["wnv_unverified"], result
