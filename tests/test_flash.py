@@ -65,7 +65,7 @@ def test_restore_after_a_persisted_calibration_puts_flash_back_too(tmp_path):
     _power_cycle(device)
     assert same_output(before, output_map(engine))
     again = restore_backup(device, report["backup"], journal=Journal(state), flash=False)
-    assert "nothing written" in again[-2] and "as asked (--no-flash)" in again[-1]
+    assert "already matches the backup" in again[-2] and "as asked (--no-flash)" in again[-1]
     assert os.listdir(os.path.join(state, "journal")) == []
 
 
@@ -159,17 +159,23 @@ def _effective(engine):
 
 
 def test_restore_after_a_persisted_calibration_on_the_independent_model(tmp_path):
+    """After the next power-up the device is as it was before the calibration: its output, and
+    registers 23 and 44 themselves (flash gets the backup's own values, not register 47 folded into
+    23 with HSIOutput 1, which would leave the on-board solution unused from then on)."""
+    from vnhost.registers import MagCalControl, MagCompensation
     state = str(tmp_path)
     device, engine = _independent()
     before = _effective(engine)
+    registers = [device.read_register(cls) for cls in (MagCompensation, MagCalControl)]
     report = _calibrate(device, state, timeout=60)
     assert report["status"] == "passed" and report["persisted"], report["message"]
-    _power_cycle(device)
-    calibrated = _effective(engine)
-    assert not same_output(before, calibrated)           # flash held the calibration
-    restore_backup(device, report["backup"], journal=Journal(state))
+    assert not same_output(before, _effective(engine))
+    # restored at once, as a user undoes it: register 47 still holds the run's on-board solution
+    lines = restore_backup(device, report["backup"], journal=Journal(state))
+    assert same_output(before, _effective(engine), tol=1e-5), lines   # RAM: the output as before
     _power_cycle(device)
     assert same_output(before, _effective(engine), tol=1e-5)
+    assert [device.read_register(cls) for cls in (MagCompensation, MagCalControl)] == registers, lines
 
 
 def test_apply_persist_then_restore_leaves_flash_as_before(tmp_path):

@@ -54,3 +54,38 @@ def test_crc16_framed_requests_get_zero_padded_replies():
             assert reply.startswith("$VNRRG,01,VN-100S-SMD*")
         finally:
             os.close(fd)
+
+
+def _vectornav_sdk():
+    """VectorNav's own SDK (its published source's ``python/`` folder, built), or a skip: another
+    package (vectornav-vn200) is importable under the same name, and CI does not build the SDK."""
+    try:
+        import vectornav
+    except ImportError:
+        pytest.skip("VectorNav's SDK is not installed (build its python/ folder to run this)")
+    if not (hasattr(vectornav, "Sensor") and hasattr(vectornav, "Registers")):
+        pytest.skip("`vectornav` here is not VectorNav's SDK (no Sensor, Registers)")
+    return vectornav
+
+
+def test_vectornav_sdk_reads_registers_5_to_7_with_their_serial_port_field():
+    """Issue 22: the SDK's readRegister of registers 5-7 sends the optional serial-port field
+    (``$VNRRG,06,0``: its ActiveSerial; 1, 2; ``?``) and parses the echoed field."""
+    vn = _vectornav_sdk()
+    system = vn.Registers.System
+    with pty_simulator(profile="fw2") as (path, engine):
+        sensor = vn.Sensor()
+        sensor.connect(path, vn.Sensor.BaudRate.Baud115200)
+        try:
+            baud, ador, adof = system.BaudRate(), system.AsyncOutputType(), system.AsyncOutputFreq()
+            for register in (baud, ador, adof):
+                sensor.readRegister(register)
+            assert (int(baud.baudRate), int(ador.ador), int(adof.adof)) == (115200, 14, 40)
+            port1 = system.AsyncOutputFreq()
+            port1.serialPort = system.AsyncOutputFreq.SerialPort.Serial1
+            sensor.readRegister(port1)
+            assert int(port1.adof) == 40
+        finally:
+            sensor.disconnect()
+        reads = [text for _, text in engine.received if text.startswith("VNRRG,0")]
+    assert any(text.startswith("VNRRG,06,") for text in reads), reads     # the field was sent

@@ -201,6 +201,7 @@ def test_registers_5_to_7_take_the_optional_serial_port_field_and_echo_it(sim):
         return reply.cmd, reply.fields
     assert ask("RRG,06,1") == ("RRG", ("06", "14", "1"))
     assert ask("RRG,06,?") == ("RRG", ("06", "14", "1"))          # the host is on port 1
+    assert ask("RRG,06,0") == ("RRG", ("06", "14", "1"))          # as VectorNav's SDK asks for it
     assert ask("RRG,07,2") == ("RRG", ("07", "40", "2"))
     assert ask("WRG,07,20,2") == ("WRG", ("07", "20", "2"))       # port 2's, apart from port 1's
     assert ask("RRG,07") == ("RRG", ("07", "40"))

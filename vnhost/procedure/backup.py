@@ -18,7 +18,7 @@ from ..errors import ConfigError
 from ..files import atomic_json, fsync_dir  # noqa: F401 (fsync_dir: the journal's, from here as before)
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, BinaryOutput1, BinaryOutput2,
                          BinaryOutput3, CalculatedMagCal,
-                         CommunicationProtocolControl, HsiOutput, MagCalControl, MagCompensation, SerialNumber,
+                         CommunicationProtocolControl, HsiMode, HsiOutput, MagCalControl, MagCompensation, SerialNumber,
                          register_class)
 
 #: What a calibration backs up, in the order a restore writes it back (47 is read-only: kept to fold).
@@ -30,6 +30,8 @@ BACKED_UP = (MagCompensation, MagCalControl, AsyncDataOutputType, AsyncDataOutpu
 #: backup) and register 3 (a calibration refuses without it, saying why: ``phases``).
 OPTIONAL = (BinaryOutput1, BinaryOutput2, BinaryOutput3, SerialNumber)
 FORMAT = 1
+RESET_NOTE = ("register 47 cannot be written back: the backed-up one was the on-board estimator's reset state "
+              "(identity, zero), so the estimator was reset (HSIMode 2) and register 44 written as backed up")
 FOLD_NOTE = ("register 47 cannot be written back: the backed-up on-board solution was folded into "
              "register 23 and HSIOutput set to register 23 only, which gives the same output")
 
@@ -132,12 +134,16 @@ def same(a, b, tolerance=1e-5):
     return len(fa) == len(fb) and all(abs(x - y) <= tolerance * max(1.0, abs(x)) for x, y in zip(fa, fb))
 
 
-def restore_plan(saved, generation, current47=None):
+def restore_plan(saved, generation, current47=None, reset=False):
     """The register values to write, in order, and a note when register 47 is folded into 23.
 
     ``saved`` maps classes to backed-up values; ``current47`` is register 47 now (None: unknown,
     which is taken as changed). A backup of single registers (``register write``) is written back
-    as it is."""
+    as it is. With ``reset``, a backed-up register 47 that is what the on-board estimator's reset
+    gives (identity and zero: a unit powered up, its estimator not yet moved) is given back by that
+    reset (HSIMode 2, then register 44 as backed up) instead of folded: registers 23, 44 and 47 then
+    hold what they held, in RAM and, after WNV, in flash (a fold would leave HSIOutput 1 there, the
+    on-board solution unused from the next power-up on)."""
     if MagCompensation not in saved or MagCalControl not in saved:
         return [v for cls, v in saved.items() if cls.writable], None
     reg23 = saved[MagCompensation]
@@ -145,6 +151,11 @@ def restore_plan(saved, generation, current47=None):
     note = None
     if reg44.output(generation) is HsiOutput.ONBOARD:
         reg47 = saved.get(CalculatedMagCal)
+        if reg47 is not None and (current47 is None or not same(current47, reg47)) and reset \
+                and same(reg47, CalculatedMagCal()) and reg44.mode(generation) is not None:
+            plan = [reg23, reg44.replace(generation, mode=HsiMode.RESET), reg44]
+            return plan + [v for cls, v in saved.items() if cls.writable and cls not in (MagCompensation,
+                                                                                          MagCalControl)], RESET_NOTE
         if reg47 is not None and (current47 is None or not same(current47, reg47)):
             from .frames import fold   # (numpy: only when a fold is needed)
             reg23 = fold(reg23, reg47)

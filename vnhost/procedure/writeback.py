@@ -43,7 +43,8 @@ class Writeback(Transaction):
         self.saved = {cls: value for cls, value in zip(self.reads, replies) if value is not None}
         self.reg47_may_move = CalculatedMagCal in self.saved
         planned, self.plan_note = self.plan(self.saved)
-        writes = [v for v in planned if type(v) not in self.saved or not same(self.saved[type(v)], v)]
+        writes = [v for i, v in enumerate(planned) if type(v) not in self.saved or not same(self.saved[type(v)], v)
+                  or type(v) in map(type, planned[:i])]     # (a register written twice: the second always)
         self._enter("write", now)
         if not writes:
             return self._written(now, [])
@@ -69,13 +70,14 @@ class Writeback(Transaction):
                 "note": self.plan_note, "notes": list(self.notes)}
 
 
-def restoring(info, saved, command, flash=False, port=None, intent=()):
+def restoring(info, saved, command, flash=False, port=None, intent=(), reset=False):
     """A Writeback that puts ``saved`` (class -> value, a backup's or a journal's) back with the
-    backup's own rules: register 47 folded into 23 where it no longer holds the backed-up solution."""
+    backup's own rules: register 47 folded into 23 where it no longer holds the backed-up solution
+    (with ``reset``: given back by the estimator's reset where it can be, ``backup.restore_plan``)."""
     reads = [cls for cls in saved if cls.writable] + ([CalculatedMagCal] if CalculatedMagCal in saved else [])
 
     def plan(current):
-        return restore_plan(saved, info.generation, current.get(CalculatedMagCal))
+        return restore_plan(saved, info.generation, current.get(CalculatedMagCal), reset)
     return Writeback(info, reads, plan, command, flash, intent, port=port)
 
 
@@ -98,7 +100,7 @@ def restore_backup(device, path, force=False, journal=None, port=None, flash=Non
     or with ``flash`` True; never with ``flash`` False. Returns a list of what was done."""
     from ..errors import ConfigError
     from ..registers import MagCalControl
-    from .backup import read_backup
+    from .backup import FOLD_NOTE, read_backup
     from .journal import flash_changed_since
     saved, data = read_backup(path)
     info = device.info or device.identify()
@@ -107,11 +109,11 @@ def restore_backup(device, path, force=False, journal=None, port=None, flash=Non
                           .format(path, data.get("serial_number"), info.serial_number))
     since = flash_changed_since(journal.state, info.serial_number, data.get("time")) if journal is not None else None
     wnv = bool(since) if flash is None else flash
-    machine = run(device, restoring(info, saved, "restore", flash=wnv, port=port,
+    machine = run(device, restoring(info, saved, "restore", flash=wnv, port=port, reset=True,
                                     intent=["write back the registers of " + path]), journal, port)
-    done, note = machine.wrote, machine.plan_note
+    done, note = sorted(set(machine.wrote), key=machine.wrote.index), machine.plan_note
     folded = None
-    if note:
+    if note == FOLD_NOTE:
         folded = ("the backup's output used the on-board solution (register 44 HSIOutput {}), and register 47, "
                   "read-only, no longer holds the backed-up one: so the device holds it folded into register 23, "
                   "with HSIOutput 1 (register 23 only), which gives the same output".format(
@@ -128,6 +130,8 @@ def restore_backup(device, path, force=False, journal=None, port=None, flash=Non
             "vnhost has not written flash on serial number {} since the backup was taken ({}) (--flash writes it "
             "all the same)".format(info.serial_number, data.get("time"))))
     tail = [flash_line] if flash_line else []
+    if note and note != FOLD_NOTE:
+        folded = note
     if not done:
         if folded:
             return ["the device's output already matches the backup's, in folded form (nothing written): "

@@ -102,13 +102,14 @@ class Commands:
 
     def _serial_port(self, reg, extra):
         """The optional serial-port field of registers 5-7 (manual: 1, 2, or ``?`` for the port the
-        command came in on, which the reply names): the port, or None when not given."""
+        command came in on, which the reply names; 0 too, which VectorNav's SDK sends for that port
+        in every read it makes): the port, or None when not given."""
         if not extra:
             return None
         if reg not in SERIAL_PORT_REGISTERS or len(extra) > 1:
             raise CommandError(E_MANY)
         text = extra[0].strip()
-        if text == "?":
+        if text in ("?", "0"):
             return ACTIVE_PORT
         if text not in ("1", "2"):
             raise CommandError(E_PARAM)
