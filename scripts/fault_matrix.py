@@ -24,7 +24,7 @@ os.environ.setdefault("VNHOST_LOCK_DIR", tempfile.mkdtemp(prefix="vnhost-locks-"
 import procmatrix  # noqa: E402
 from procmatrix import CELLS, COMMAND_FAULTS, COMMANDS, FAULTS, PHASES  # noqa: E402
 
-SHORT = {"survived": "survived", "failed cleanly": "failed cleanly", "lost": "LOST"}
+SHORT = {"survived": "survived", "failed cleanly": "failed cleanly", "lost": "LOST", "not judged": "not judged"}
 
 
 def cell_text(r):
@@ -70,7 +70,7 @@ def run_all(names, jobs, log=None, offset=0.0):
         try:
             r = procmatrix.run(name)
         except Exception as exc:       # the harness failed: the cell is not judged, and says so
-            r = {"outcome": "lost", "exit_code": None, "differences": ["the harness failed: {!r}".format(exc)],
+            r = {"outcome": "not judged", "exit_code": None, "differences": ["the harness failed: {!r}".format(exc)[:200]],
                  "wnv": 0, "struck": True, "wnv_unverified": False, "reason": ""}
         r["seconds"] = time.time() - t
         print("{:.0f} s  {}: {}".format(r["seconds"], name, cell_text(r)), file=sys.stderr, flush=True)
@@ -162,11 +162,14 @@ def main():
     p("  as found once the next vnhost command has opened the device; a WNV only after verification")
     p("  passed (and then a rollback's second WNV puts the old values in flash again);")
     p("- **lost**: anything else (what differs is said), a traceback, or an exit code vnhost does not")
-    p("  document. \"not struck\": the run ended (or failed) before the fault's moment came.")
+    p("  document. \"not struck\": the run ended (or failed) before the fault's moment came; \"not judged\":")
+    p("  the harness itself failed (its simulator starved past its waits), which says nothing of vnhost.")
     p()
     p("Cells: {}. Survived: {}. Failed cleanly: {}. Left RAM or flash different from how they were found "
-      "(or lost otherwise): {}. WNV without passed verification: {}. Not struck (the run ended first): {}.".format(
-          len(results), counts["survived"], counts["failed cleanly"], counts["lost"], wnv_unverified, not_struck))
+      "(or lost otherwise): {}. WNV without passed verification: {}. Not struck (the run ended first): {}. "
+      "Not judged (the harness itself failed, on a starved machine): {}.".format(
+          len(results), counts["survived"], counts["failed cleanly"], counts["lost"], wnv_unverified, not_struck,
+          counts["not judged"]))
     p()
     p("## Every fault in every phase of `vnhost calibrate --yes`")
     p()

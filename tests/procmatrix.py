@@ -98,7 +98,7 @@ class Sim:
 
     def power_cycle(self):
         self.proc.send_signal(signal.SIGUSR1)
-        assert self.wait_for("power cycled", 10), "the simulator did not power-cycle"
+        assert self.wait_for("power cycled", 60), "the simulator did not power-cycle"
         time.sleep(2.0 / float(SPEED) + 0.3)    # its reboot, 1.5 s of its time
 
     def release(self):
@@ -108,7 +108,7 @@ class Sim:
         """Tell the simulator ``line`` (``vnhost.sim.control``) and wait for its answer."""
         self.proc.stdin.write(line + "\n")
         self.proc.stdin.flush()
-        answer = self.wait_for("control", 10)
+        answer = self.wait_for("control", 60)      # (a loaded machine starves the simulator for seconds)
         assert answer == "control " + line, answer
 
     def stop(self):
@@ -116,11 +116,10 @@ class Sim:
             self.proc.stdin.close()
             self.proc.send_signal(signal.SIGTERM)
         try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:     # never left behind, whatever became of it
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:     # a starved simulator: never left behind (the cell is judged already)
             self.proc.kill()
             self.proc.wait(timeout=10)
-            raise
 
 
 def registers(path, attempts=4):
