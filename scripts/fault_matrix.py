@@ -119,6 +119,11 @@ def main():
         results = run_all(names, a.jobs, a.log)
         seconds = time.time() - start
         commit = _commit()
+    log = a.from_log or a.log
+    if log and os.path.exists(log):     # the commit(s) the cells ran at, from the log (a resumed run: more than one)
+        with open(log) as f:
+            ran_at = [json.loads(line).get("commit") for line in f if line.strip()]
+        commit = ", ".join("{} ({} cells)".format(c, ran_at.count(c)) for c in sorted(set(ran_at), key=ran_at.index))
     counts = {k: sum(1 for r in results.values() if r["outcome"] == k) for k in SHORT}
     wnv_unverified = sum(1 for r in results.values() if r.get("wnv_unverified"))
     not_struck = sum(1 for r in results.values() if r["struck"] is not True)

@@ -44,7 +44,10 @@ def test_kill_9_during_collection_is_repaired_by_the_next_check_given_the_state_
     """As a cron line runs it: ``--state-dir D`` as an option, no VNHOST_STATE_DIR (the calibrate
     was given the same folder as an option too)."""
     state = str(tmp_path / "state")
-    with SimProcess("--speed", "5") as sim:       # the simulator outlives the killed process
+    # the simulator outlives the killed process; its device sits still until the calibration resets its
+    # estimator (a device turned from the first command on moves register 47, so its output, by itself
+    # between the first reading and the calibration's backup: on a loaded machine, by a lot)
+    with SimProcess("--speed", "5", "--motion-start", "reset") as sim:
         before, _ = _info(sim.path, state)
         proc = _start(["calibrate", "--port", sim.path, "--yes", "--state-dir", state], None)
         _wait_for(proc, "phase collect")
