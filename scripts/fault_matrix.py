@@ -70,7 +70,8 @@ def run_all(names, jobs, log=None, offset=0.0):
         try:
             r = procmatrix.run(name)
         except Exception as exc:       # the harness failed: the cell is not judged, and says so
-            r = {"outcome": "not judged", "exit_code": None, "differences": ["the harness failed: {!r}".format(exc)[:200]],
+            r = {"outcome": "not judged", "exit_code": None,
+                 "differences": ["the harness failed: {!r}".format(exc)[:200]],
                  "wnv": 0, "struck": True, "wnv_unverified": False, "reason": ""}
         r["seconds"] = time.time() - t
         print("{:.0f} s  {}: {}".format(r["seconds"], name, cell_text(r)), file=sys.stderr, flush=True)
@@ -90,8 +91,9 @@ def main():
     parser.add_argument("--jobs", type=int, default=2, help="cells run at once (each mostly waits on real time)")
     parser.add_argument("--only", default=None, help="run only the cells whose name holds this")
     parser.add_argument("--log", default=None, help="append each cell's result to this file (JSON lines) as it ends")
-    parser.add_argument("--resume", action="store_true", help="with --log: run only the cells the log does not hold yet "
-                        "(a run stopped and started again), then print the tables of the whole log")
+    parser.add_argument("--resume", action="store_true",
+                        help="with --log: run only the cells the log does not hold yet (a run stopped and started "
+                             "again), then print the tables of the whole log")
     parser.add_argument("--from-log", default=None, help="print the tables of a --log file instead of running "
                         "(a run cut short: the cells it did not reach say so)")
     a = parser.parse_args()
@@ -133,8 +135,8 @@ def main():
     p("Every cell a real process: a `vnhost sim` process (speed {}, seed 3, a pseudo-terminal under a".format(
         procmatrix.SPEED))
     p("stable symlink, as `/dev/serial/by-id` names a USB adapter) that outlives the vnhost processes run")
-    p("on it. Made by `python scripts/fault_matrix.py --jobs {0} --log LOG` at commit {1} in {2:.0f} s ({3} cells,".format(
-        a.jobs, commit, seconds, len(results)))
+    p("on it. Made by `python scripts/fault_matrix.py --jobs {0} --log LOG` at commit {1} in {2:.0f} s "
+      "({3} cells,".format(a.jobs, commit, seconds, len(results)))
     p("{} at a time, on a shared two-core machine); a sample of it runs in the normal test suite".format(a.jobs))
     p("(`tests/test_fault_matrix.py`).")
     if len(results) < len(names):
