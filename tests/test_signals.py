@@ -5,9 +5,13 @@ the device back first and is exit 70, the traceback in the log only (stderr at -
 
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
+import procmatrix
 from faultmatrix import output_map, same_output
 
 from vnhost.cli import exit_code
@@ -109,10 +113,6 @@ def test_ctrl_c_in_any_listen_of_a_real_process_exits_130_with_the_output_as_fou
     """SIGINT, as Ctrl-C sends it, to each command that listens, once it is listening: 130, and every
     register vnhost touches (RAM) as it was before, no WNV; one `vnhost sim` outlives them all. Then
     calibrate again with no output at all yet (register 6 off: its listen for a stream): 130, not 69."""
-    import subprocess
-    import sys
-    import time
-    import procmatrix
     state = str(tmp_path / "state")
     sim = procmatrix.Sim(str(tmp_path / "usb-sim"), "--seed", "3")   # still until its estimator is reset: 47 holds
     try:
