@@ -94,6 +94,7 @@ def main():
     parser.add_argument("--resume", action="store_true",
                         help="with --log: run only the cells the log does not hold yet (a run stopped and started "
                              "again), then print the tables of the whole log")
+    parser.add_argument("--note", default=None, help="a paragraph printed under the header (the run's circumstances)")
     parser.add_argument("--from-log", default=None, help="print the tables of a --log file instead of running "
                         "(a run cut short: the cells it did not reach say so)")
     a = parser.parse_args()
@@ -139,7 +140,11 @@ def main():
       "({3} cells,".format(a.jobs, commit, seconds, len(results)))
     p("{} at a time, on a shared two-core machine); a sample of it runs in the normal test suite".format(a.jobs))
     p("(`tests/test_fault_matrix.py`).")
+    if a.note:
+        p()
+        p(a.note)
     if len(results) < len(names):
+        p()
         p("This run was cut short: {} of the {} cells ran (the others say \"not run\").".format(
             len(results), len(names)))
     p()
