@@ -70,22 +70,26 @@ def _vectornav_sdk():
 
 def test_vectornav_sdk_reads_registers_5_to_7_with_their_serial_port_field():
     """Issue 22: the SDK's readRegister of registers 5-7 sends the optional serial-port field
-    (``$VNRRG,06,0``: its ActiveSerial; 1, 2; ``?``) and parses the echoed field."""
+    (``$VNRRG,06,0``, its ActiveSerial, by default; 1 or 2; ``?``) and parses the field echoed.
+    A `vnhost sim` process: the SDK's calls hold the interpreter, so a simulator in a thread of
+    this process would never answer them."""
+    from test_cli import SimProcess
     vn = _vectornav_sdk()
     system = vn.Registers.System
-    with pty_simulator(profile="fw2") as (path, engine):
+    with SimProcess("--speed", "1") as sim:
         sensor = vn.Sensor()
-        sensor.connect(path, vn.Sensor.BaudRate.Baud115200)
+        sensor.connect(sim.path, vn.Sensor.BaudRate.Baud115200)
         try:
             baud, ador, adof = system.BaudRate(), system.AsyncOutputType(), system.AsyncOutputFreq()
             for register in (baud, ador, adof):
                 sensor.readRegister(register)
             assert (int(baud.baudRate), int(ador.ador), int(adof.adof)) == (115200, 14, 40)
-            port1 = system.AsyncOutputFreq()
-            port1.serialPort = system.AsyncOutputFreq.SerialPort.Serial1
-            sensor.readRegister(port1)
-            assert int(port1.adof) == 40
+            ports = {}
+            for name in ("Serial1", "Serial2", "Poll"):
+                register = system.AsyncOutputFreq()
+                register.serialPort = getattr(system.AsyncOutputFreq.SerialPort, name)
+                sensor.readRegister(register)
+                ports[name] = (int(register.adof), register.serialPort.name)
         finally:
             sensor.disconnect()
-        reads = [text for _, text in engine.received if text.startswith("VNRRG,0")]
-    assert any(text.startswith("VNRRG,06,") for text in reads), reads     # the field was sent
+    assert ports == {"Serial1": (40, "Serial1"), "Serial2": (40, "Serial2"), "Poll": (40, "Serial1")}, ports
