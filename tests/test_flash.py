@@ -12,12 +12,15 @@ import pytest
 from faultmatrix import output_map, same_output
 from independent.vn100 import IndependentVN100
 
-from vnhost.device import Device
+from vnhost.device import LONG_TIMEOUT, Device
 from vnhost.errors import NoResponseError
-from vnhost.procedure.journal import Journal, recover
-from vnhost.procedure.machine import Options
-from vnhost.procedure.runner import ATTEMPTS, Runner, restore_backup
+from vnhost.port import Transport
+from vnhost.procedure.journal import Journal
+from vnhost.procedure.contract import Options
+from vnhost.procedure.recovery import recover, restore_backup
+from vnhost.procedure.runner import ATTEMPTS, Runner
 from vnhost.sim.clock import VirtualClock
+from vnhost.sim.device import REBOOT_SECONDS
 from vnhost.urlhandler.protocol_vnsim import Serial
 
 
@@ -36,7 +39,10 @@ def _calibrate(device, state, **options):
 
 
 def _power_cycle(device):
-    device.reset()      # RST: the registers reload from flash, as after a power cut
+    """RST, and the reboot waited out (both models take 1.5 s): the registers reload from flash, as
+    after a power cut."""
+    device.transact("RST", timeout=LONG_TIMEOUT, retries=0)
+    device.clock.sleep(REBOOT_SECONDS)
 
 
 def _wnv_then(device, what, times=1):
@@ -103,12 +109,12 @@ def test_a_run_killed_in_its_rollback_after_wnv_has_flash_put_back_by_the_next_c
     def killed_in_rollback(value, verify=True):
         raise Killed()
     runner = Runner(device, Options(), os.path.join(state, "backups"), journal=Journal(state))
-    real_step = runner.machine._start_rollback
+    real_step = runner.machine._restore
 
-    def start_rollback(now, current47):
+    def restore(now, current47):
         device.write_register = killed_in_rollback
         return real_step(now, current47)
-    runner.machine._start_rollback = start_rollback
+    runner.machine._restore = restore
     with pytest.raises(Killed):
         runner.run()
     device.write_register = original
@@ -148,7 +154,7 @@ def test_a_journal_that_cannot_record_wnv_stops_it_before_it_is_sent(tmp_path):
 
 def _independent(seed=2):
     engine = IndependentVN100({"seed": seed})
-    device = Device(Serial.for_engine(engine, VirtualClock()))
+    device = Device(Transport(Serial.for_engine(engine, VirtualClock())))
     device.connect()
     return device, engine
 

@@ -65,7 +65,7 @@ def test_check_polls_register_20_when_the_stream_carries_no_magnetometer():
         device.write_register(AsyncDataOutputType(1))   # VNYPR: no magnetometer
         device.serial.sim.received.clear()
         report = check(device, 20.0)
-    assert report["status"] == "healthy" and "polling register 20" in report["source"]
+    assert report["status"] == "healthy" and "polling register 20" in report["input"]
     assert report["samples"] >= 100
 
 
@@ -174,7 +174,7 @@ def _png_size(path):
 
 def test_plot_renders_a_png_of_a_recording_and_of_kept_reports(tmp_path):
     pytest.importorskip("matplotlib")
-    from vnhost.sim.recording import simulate
+    from recording import simulate
     from vnhost.solver.data import write_samples
     samples, _ = simulate(40, seed=2)
     recording = str(tmp_path / "rec.csv")
@@ -264,7 +264,8 @@ def test_progress_off_a_terminal_is_a_line_every_few_seconds():
     finally:
         logging.getLogger("vnhost").removeHandler(handler)
     lines = stream.getvalue().splitlines()
-    assert len(lines) == 4 and lines[0] == "vnhost: step 0" and lines[1] == "vnhost: step 50"
+    assert len(lines) == 5 and lines[0] == "vnhost: step 0" and lines[1] == "vnhost: step 50"
+    assert lines[-1] == "vnhost: step 199"          # the last figures, held back, logged when the line ends
 
 
 # ---- units, cron, install ----------------------------------------------------------------------
@@ -397,7 +398,7 @@ def test_a_signal_raised_while_logging_is_not_swallowed():
 
 def test_calibrate_ended_at_once_refuses_to_solve_and_restores(tmp_path):
     from vnhost.device import Device
-    from vnhost.procedure.machine import Options
+    from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import calibrate
 
     class EnterAtOnce:

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..geometry import rotation_vector, rotation_vector_of
 from .inertial import vertical as find_vertical
+from .stillness import runs as _runs
 
 MIN_SAMPLES = 20
 MIN_STILL_MOMENTS = 6            # still moments needed where they alone give the vertical
@@ -248,7 +249,6 @@ def _looks(C, B, samples, vert):
         if vert.gyro_consistent and samples.gyro is not None and samples.t is not None:
             rates = np.asarray(samples.gyro, float)[keep]
         return X, down, sigma, t, weight, rates
-    from .stillness import runs as _runs
     looks = []
     for start, end in _runs(vert.still):
         m = samples.mag[start:end].mean(axis=0)
@@ -287,11 +287,12 @@ def _correlated(A, t, seconds):
 
 def _dips(out, C, B, X, down, Q):
     if not len(X):
-        out.update({"dip_deg_before": None, "dip_spread_deg_before": None, "dip_deg_after": None,
-                    "dip_spread_deg_after": None})
+        out.update({"dip_deg_before": None, "dip_scatter_deg_before": None, "dip_deg_after": None,
+                    "dip_scatter_deg_after": None})
         return out
     before = dip_angles(C, B, X, down)
     after = dip_angles(Q @ C, B, X, down)
-    out.update({"dip_deg_before": float(np.median(before)), "dip_spread_deg_before": float(np.std(before)),
-                "dip_deg_after": float(np.median(after)), "dip_spread_deg_after": float(np.std(after))})
+    # the scatter (1 sigma, noise included), not verification's dip_spread_deg (net of the noise)
+    out.update({"dip_deg_before": float(np.median(before)), "dip_scatter_deg_before": float(np.std(before)),
+                "dip_deg_after": float(np.median(after)), "dip_scatter_deg_after": float(np.std(after))})
     return out
