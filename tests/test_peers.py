@@ -54,3 +54,42 @@ def test_crc16_framed_requests_get_zero_padded_replies():
             assert reply.startswith("$VNRRG,01,VN-100S-SMD*")
         finally:
             os.close(fd)
+
+
+def _vectornav_sdk():
+    """VectorNav's own SDK (its published source's ``python/`` folder, built), or a skip: another
+    package (vectornav-vn200) is importable under the same name, and CI does not build the SDK."""
+    try:
+        import vectornav
+    except ImportError:
+        pytest.skip("VectorNav's SDK is not installed (build its python/ folder to run this)")
+    if not (hasattr(vectornav, "Sensor") and hasattr(vectornav, "Registers")):
+        pytest.skip("`vectornav` here is not VectorNav's SDK (no Sensor, Registers)")
+    return vectornav
+
+
+def test_vectornav_sdk_reads_registers_5_to_7_with_their_serial_port_field():
+    """Issue 22: the SDK's readRegister of registers 5-7 sends the optional serial-port field
+    (``$VNRRG,06,0``, its ActiveSerial, by default; 1 or 2; ``?``) and parses the field echoed.
+    A `vnhost sim` process: the SDK's calls hold the interpreter, so a simulator in a thread of
+    this process would never answer them."""
+    from test_cli import SimProcess
+    vn = _vectornav_sdk()
+    system = vn.Registers.System
+    with SimProcess("--speed", "1") as sim:
+        sensor = vn.Sensor()
+        sensor.connect(sim.path, vn.Sensor.BaudRate.Baud115200)
+        try:
+            baud, ador, adof = system.BaudRate(), system.AsyncOutputType(), system.AsyncOutputFreq()
+            for register in (baud, ador, adof):
+                sensor.readRegister(register)
+            assert (int(baud.baudRate), int(ador.ador), int(adof.adof)) == (115200, 14, 40)
+            ports = {}
+            for name in ("Serial1", "Serial2", "Poll"):
+                register = system.AsyncOutputFreq()
+                register.serialPort = getattr(system.AsyncOutputFreq.SerialPort, name)
+                sensor.readRegister(register)
+                ports[name] = (int(register.adof), register.serialPort.name)
+        finally:
+            sensor.disconnect()
+    assert ports == {"Serial1": (40, "Serial1"), "Serial2": (40, "Serial2"), "Poll": (40, "Serial1")}, ports

@@ -19,7 +19,7 @@ import os
 
 from ..errors import ConfigError
 from ..registers import MagCalControl, MagCompensation
-from .backup import decode_registers, read_backup, same
+from .backup import FOLD_NOTE, decode_registers, read_backup, same
 from .journal import Journal, flash_changed_since, flash_written, in_process
 
 
@@ -37,12 +37,12 @@ def restore_backup(device, path, force=False, journal=None, port=None, flash=Non
                           .format(path, data.get("serial_number"), info.serial_number))
     since = flash_changed_since(journal.state, info.serial_number, data.get("time")) if journal is not None else None
     wnv = bool(since) if flash is None else flash
-    machine = run_transaction(device, writeback.restoring(info, saved, "restore", flash=wnv, port=port,
+    machine = run_transaction(device, writeback.restoring(info, saved, "restore", flash=wnv, port=port, reset=True,
                                                           intent=["write back the registers of " + path]),
                               journal, port)
-    done, note = machine.wrote, machine.plan_note
+    done, note = sorted(set(machine.wrote), key=machine.wrote.index), machine.plan_note
     folded = None
-    if note:
+    if note == FOLD_NOTE:
         folded = ("the backup's output used the on-board solution (register 44 HSIOutput {}), and register 47, "
                   "read-only, no longer holds the backed-up one: so the device holds it folded into register 23, "
                   "with HSIOutput 1 (register 23 only), which gives the same output".format(
@@ -59,6 +59,8 @@ def restore_backup(device, path, force=False, journal=None, port=None, flash=Non
             "vnhost has not written flash on serial number {} since the backup was taken ({}) (--flash writes it "
             "all the same)".format(info.serial_number, data.get("time"))))
     tail = [flash_line] if flash_line else []
+    if note and note != FOLD_NOTE:
+        folded = note
     if not done:
         if folded:
             return ["the device's output already matches the backup's, in folded form (nothing written): "

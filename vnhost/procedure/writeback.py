@@ -46,7 +46,8 @@ class Writeback(Transaction):
         self.saved = {cls: value for cls, value in zip(self.reads, got.replies) if value is not None}
         self.reg47_may_move = CalculatedMagCal in self.saved
         planned, self.plan_note = self.plan(self.saved)
-        writes = [v for v in planned if type(v) not in self.saved or not same(self.saved[type(v)], v)]
+        writes = [v for i, v in enumerate(planned) if type(v) not in self.saved or not same(self.saved[type(v)], v)
+                  or type(v) in map(type, planned[:i])]     # (a register written twice: the second always)
         self._enter("write", now)
         if not writes:
             return self._written(now, Got([], None, None))
@@ -71,11 +72,12 @@ class Writeback(Transaction):
                 "note": self.plan_note, "notes": list(self.notes)}
 
 
-def restoring(info, saved, command, flash=False, port=None, intent=()):
+def restoring(info, saved, command, flash=False, port=None, intent=(), reset=False):
     """A Writeback that puts ``saved`` (class -> value, a backup's or a journal's) back with the
-    backup's own rules: register 47 folded into 23 where it no longer holds the backed-up solution."""
+    backup's own rules: register 47 folded into 23 where it no longer holds the backed-up solution
+    (with ``reset``: given back by the estimator's reset where it can be, ``backup.restore_plan``)."""
     reads = [cls for cls in saved if cls.writable] + ([CalculatedMagCal] if CalculatedMagCal in saved else [])
 
     def plan(current):
-        return restore_plan(saved, info.generation, current.get(CalculatedMagCal))
+        return restore_plan(saved, info.generation, current.get(CalculatedMagCal), reset)
     return Writeback(info, reads, plan, command, flash, intent, port=port)
