@@ -11,14 +11,17 @@ import numpy as np
 
 
 def rotation_vector(v):
-    """The rotation matrix of rotation vector v (radians), by Rodrigues' formula."""
-    v = np.asarray(v, dtype=float)
-    angle = float(np.linalg.norm(v))
+    """The rotation matrix of rotation vector v (radians), by Rodrigues' formula, I + sin K + (1 - cos)
+    K^2, written out in scalars (the simulator asks for one at every sample: half the time of numpy's)."""
+    x, y, z = (float(c) for c in np.asarray(v, dtype=float).reshape(3))
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-15:
         return np.eye(3)
-    k = v / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * (K @ K)
+    x, y, z = x / angle, y / angle, z / angle
+    s, c = math.sin(angle), 1.0 - math.cos(angle)
+    return np.array([[1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+                     [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
+                     [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)]])
 
 
 def rotation_vector_of(R):

@@ -104,11 +104,20 @@ def increments(t, gyro):
 
 
 def rotate(v, phi):
-    """``v`` turned by the rotation vector ``phi`` (exactly, by Rodrigues; both broadcast)."""
-    angle = np.linalg.norm(phi, axis=-1)[..., None]
-    k = phi / np.where(angle > 0, angle, 1.0)
-    c = np.cos(angle)
-    return v * c + np.cross(k, v) * np.sin(angle) + k * np.sum(k * v, axis=-1)[..., None] * (1.0 - c)
+    """``v`` turned by the rotation vector ``phi`` (exactly, by Rodrigues; both broadcast). Written
+    out by component: the gyro check calls it for every sample of every window at every gain, and
+    np.cross and np.linalg.norm cost twice as much as the arithmetic."""
+    phi, v = np.asarray(phi, float), np.asarray(v, float)
+    px, py, pz = phi[..., 0], phi[..., 1], phi[..., 2]
+    angle = np.sqrt(px * px + py * py + pz * pz)
+    safe = np.where(angle > 0, angle, 1.0)
+    kx, ky, kz = px / safe, py / safe, pz / safe
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    c, s = np.cos(angle), np.sin(angle)
+    along = (kx * vx + ky * vy + kz * vz) * (1.0 - c)
+    return np.stack([vx * c + (ky * vz - kz * vy) * s + kx * along,
+                     vy * c + (kz * vx - kx * vz) * s + ky * along,
+                     vz * c + (kx * vy - ky * vx) * s + kz * along], axis=-1)
 
 
 def tilt_noise(accel, step):
