@@ -9,10 +9,11 @@ import pytest
 
 from vnhost.device import Device
 from vnhost.errors import DeviceError
-from vnhost.procedure.machine import (MIN_BINS_HOST, Calibration, Done, Listen, Options, Persist, Prompt, Read,
-                                      SaveBackup, Write, PHASES)
+from vnhost.procedure.contract import Done, Listen, Options, PHASES, Persist, Prompt, Read, SaveBackup, Write
+from vnhost.procedure.limits import MIN_BINS_HOST
+from vnhost.procedure.machine import Calibration
 from vnhost.procedure.runner import Quiet, Runner, calibrate
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 
 def open_sim(**options):
@@ -77,7 +78,7 @@ def test_report_fields():
     for key in ("norm_std_pct", "norm_half_range_pct", "samples", "dip_deg", "dip_spread_deg",
                 "heading_error_bound_deg", "passed"):
         assert key in report["verification"]
-    assert set(report["coverage"]) == {"bins_filled", "grid_filled_pct"}
+    assert set(report["coverage"]) == {"bins_filled", "grid_filled_pct", "cells_seen"}   # as the live line counted
 
 
 def test_planar_motion_is_refused_and_the_output_restored():
@@ -247,7 +248,7 @@ def test_sources_onboard_and_host():
 
 def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
     from vnhost.cli import exit_code
-    from vnhost.procedure.runner import restore_backup
+    from vnhost.procedure.recovery import restore_backup
     device = open_sim(seed=11, close_at="12")
     engine = device.serial.sim
     before = output_map(engine)
@@ -278,7 +279,8 @@ def test_a_device_that_goes_silent_mid_run_is_rolled_back_when_it_answers_again(
 
 STEP_WITHOUT_THE_PORT = r"""
 import sys
-from vnhost.procedure.machine import Calibration, Done, Listen, Options, Prompt, Read, SaveBackup, Write
+from vnhost.procedure.contract import Done, Listen, Options, Prompt, Read, SaveBackup, Write
+from vnhost.procedure.machine import Calibration
 from vnhost.protocol import AsyncMessage
 from vnhost.registers import (AsyncDataOutputFrequency, AsyncDataOutputType, FirmwareVersion, MagCalControl,
                              ModelNumber, SerialNumber)
@@ -341,7 +343,7 @@ def test_a_vnimu_stream_is_switched_since_its_magnetometer_is_uncompensated():
     is far from identity, reading VNIMU as compensated would have solved the wrong frame."""
     from vnhost.procedure.streams import LISTENED_TYPES, stream_writes
     from vnhost.registers import AsyncDataOutputFrequency, AsyncDataOutputType
-    from vnhost.sim.montecarlo import calibrate_once
+    from montecarlo import calibrate_once
     saved = {AsyncDataOutputType: AsyncDataOutputType(19), AsyncDataOutputFrequency: AsyncDataOutputFrequency(40)}
     assert 19 not in LISTENED_TYPES
     assert stream_writes(saved)[1] == [Write(AsyncDataOutputType(14), True)]
@@ -354,7 +356,8 @@ def test_a_vnimu_stream_is_switched_since_its_magnetometer_is_uncompensated():
 def test_a_device_without_register_3_is_refused_by_the_machine_before_anything_is_written():
     """A host controller stepping the machine gets the reason, not the device's error: register 3 is
     read as optional (None on a model without it) and the machine fails at identify."""
-    from vnhost.procedure.machine import Calibration, Done, Options, Read
+    from vnhost.procedure.contract import Done, Options, Read
+    from vnhost.procedure.machine import Calibration
     from vnhost.procedure.backup import OPTIONAL
     from vnhost.registers import FirmwareVersion, ModelNumber, SerialNumber
     assert SerialNumber in OPTIONAL

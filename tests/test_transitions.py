@@ -22,7 +22,7 @@ from vnhost.procedure.contract import PHASES, Done, Listen, Options, Persist, Pr
 from vnhost.procedure.machine import Calibration
 from vnhost.procedure.runner import Runner
 from vnhost.procedure.transitions import CALIBRATE, TransitionError
-from vnhost.sim.truth import effective
+from vnhost.sim.pipeline import effective
 
 README = os.path.join(os.path.dirname(__file__), os.pardir, "README.md")
 

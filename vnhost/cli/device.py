@@ -7,13 +7,14 @@ register write is the same journaled transaction as every state-changing command
 
 import click
 
-from ..errors import NoResponseError, NotEnoughDataError, ParseError
+from ..errors import ConfigError, NoResponseError, NotEnoughDataError, ParseError
 from ..registers import (AsyncDataOutputFrequency, AsyncDataOutputType, CalculatedMagCal, MagCalControl,
                          MagCompensation, SerialBaudRate, register_class)
 from ..procedure.journal import Journal
 from .common import log, open_device, to_json
 from .options import Number, PORT_CODES, exits, json_option, number_option, port_options, state_dir_option
-from .text import describe_async, describe_device, describe_register
+from ..width import echo
+from .text import describe_async, describe_device, describe_register, value_count_text
 
 
 def _solution(value):
@@ -57,7 +58,7 @@ def info(port, baud, as_json, state_dir):
     contrast, refuses to start without register 3 (Serial Number)."""
     with open_device(port, baud, state_dir) as device:
         summary = device_summary(device)
-    click.echo(to_json(summary) if as_json else describe_device(summary, device.generation))
+    click.echo(to_json(summary)) if as_json else echo(describe_device(summary, device.generation))
 
 
 @click.group()
@@ -73,7 +74,7 @@ def register():
 @state_dir_option
 def register_read(port, baud, reg, as_json, state_dir):
     """Read register ID (a number such as 23, or a name such as MagCompensation)."""
-    cls = register_class(reg)
+    cls = _register_class(reg)
     with open_device(port, baud, state_dir) as device:
         value = device.read_register(cls)
     _print_register(value, as_json)
@@ -92,21 +93,33 @@ def register_write(port, baud, no_verify, as_json, state_dir, reg, values):
 
     Negative numbers are values, not options: register write 23 1 0 0 0 1 0 0 0 1 -0.01 0 0
     """
-    cls = register_class(reg)
+    cls = _register_class(reg)
     if not cls.writable:
         raise click.BadParameter("register {} ({}) is read-only".format(cls.id, cls.title),
                                  param_hint="ID")
+    least, most = cls.field_count()
+    if not least <= len(values) <= most:
+        raise click.BadParameter(value_count_text(cls, len(values)), param_hint="VALUES")
     try:
         value = cls.decode(list(values))
     except ParseError as exc:
         raise click.BadParameter(str(exc), param_hint="VALUES") from None
-    from ..procedure import writeback
+    from ..procedure.runner import run_transaction
+    from ..procedure.writeback import Writeback
     with open_device(port, baud, state_dir) as device:
-        machine = writeback.run(device, writeback.Writeback(
+        machine = run_transaction(device, Writeback(
             device.info, [cls], lambda current: ([value], None), "register write", verify=not no_verify,
             intent=["register {}".format(cls.id)], port=port), Journal(state_dir), port)
         result = machine.values[0] if machine.values else machine.saved[cls]
     _print_register(result, as_json)
+
+
+def _register_class(reg):
+    """The register ID names: an unknown one is a usage error (2), as any bad argument is."""
+    try:
+        return register_class(reg)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc), param_hint="ID") from None
 
 
 def _print_register(value, as_json):
@@ -114,7 +127,7 @@ def _print_register(value, as_json):
     if as_json:
         click.echo(to_json({"id": cls.id, "name": cls.title, "values": value.to_dict()}))
     else:
-        click.echo(describe_register(cls, value.to_dict()))
+        echo(describe_register(cls, value.to_dict()))
 
 
 @exits(66, *PORT_CODES, e66="the asynchronous output is off")
@@ -150,6 +163,6 @@ def stream(port, baud, seconds, as_json, state_dir):
                 click.echo(to_json({"t": t, "type": message.kind, **{
                     k: list(v) if isinstance(v, tuple) else v for k, v in message.values.items()}}, indent=None))
             else:
-                click.echo(describe_async(message, t))
+                echo(describe_async(message, t))
         if device.async_dropped:
             log.warning("%d asynchronous lines were dropped (reader too slow)", device.async_dropped)
