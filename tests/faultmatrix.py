@@ -190,7 +190,7 @@ def run_case(phase, fault, seed=21, *, state, **options):
         else:
             from vnhost.cli import exit_code
             failure = runner.machine.failure
-            code = exit_code(failure.kind(failure.message)) if failure else 1
+            code = exit_code(failure.error(failure.message)) if failure else 1
     device.close()
     return {"phase": phase, "fault": fault, "outcome": outcome, "status": report["status"] if report else "killed",
             "reason": report["reason"] if report else "killed", "exit_code": code, "wnv": wnv,
@@ -278,7 +278,7 @@ def run_command(command, fault, seed=21, *, state):
             report = runner.run()
             failure = runner.machine.failure
             if report["status"] != "passed":
-                raise failure.kind(failure.message)
+                raise failure.error(failure.message)
     except Killed:
         code = KILLED
     except VnhostError as exc:

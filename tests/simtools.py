@@ -37,9 +37,9 @@ class Bench:
         self.send("WRG,44,1,{},{}".format(output, rate))
 
 
-def messages(packets, kind=None):
+def messages(packets, header=None):
     return [parse_async(p) for _, p in packets if p.cmd not in ("RRG", "WRG", "ERR", "WNV", "RST", "ASY")
-            and (kind is None or p.cmd == kind)]
+            and (header is None or p.cmd == header)]
 
 
 def replies(packets):

@@ -241,9 +241,10 @@ def test_verification_ends_instead_of_listening_for_no_time():
     from vnhost.procedure.contract import Failure, Listen, Options
     from vnhost.procedure.limits import VERIFY_SECONDS
     from vnhost.procedure.machine import Calibration
+    from vnhost.procedure.transaction import Got
     machine = Calibration(Options())
     machine._verify_start = 0.0
     with pytest.raises(Failure):                  # too few samples: it judged, it did not listen again
-        machine._verifying(VERIFY_SECONDS - 1e-9, messages=[])
-    action = machine._verifying(VERIFY_SECONDS - 0.5, messages=[])
+        machine._verifying(VERIFY_SECONDS - 1e-9, Got([], [], None))
+    action = machine._verifying(VERIFY_SECONDS - 0.5, Got([], [], None))
     assert isinstance(action, Listen) and action.seconds >= 0.1

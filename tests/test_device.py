@@ -81,12 +81,12 @@ def test_client_refuses_to_write_a_read_only_register(backend):
 def test_async_lines_arrive_and_interleave_with_replies(backend):
     device, _ = backend()
     first = device.read_async(timeout=1.0)
-    assert first is not None and first.kind == "YMR"
+    assert first is not None and first.header == "YMR"
     assert len(first.values["mag"]) == 3
     for _ in range(5):
         device.read_register(MagCompensation)
     messages = [device.read_async(timeout=1.0) for _ in range(3)]
-    assert all(m is not None and m.kind == "YMR" for m in messages)
+    assert all(m is not None and m.header == "YMR" for m in messages)
 
 
 def test_async_type_and_rate_follow_registers_6_and_7(backend):
@@ -94,7 +94,7 @@ def test_async_type_and_rate_follow_registers_6_and_7(backend):
     device.write_register(AsyncDataOutputType(10))
     device.write_register(AsyncDataOutputFrequency(20))
     device.async_messages.clear()
-    kinds = {device.read_async(timeout=1.0).kind for _ in range(3)}
+    kinds = {device.read_async(timeout=1.0).header for _ in range(3)}
     assert kinds == {"MAG"}
 
 
@@ -221,7 +221,7 @@ def test_the_inbox_cuts_the_stream_and_bounds_the_queue():
         inbox.feed(stream[i:i + 7], now=1.0)
     assert inbox.next_packet().cmd == "RRG" and inbox.malformed == 1
     inbox.drain(now=2.0)
-    assert [m.kind for m in inbox.messages] == ["MAG", "MAG"] and inbox.dropped == 1
+    assert [m.header for m in inbox.messages] == ["MAG", "MAG"] and inbox.dropped == 1
     assert inbox.messages[0].values["mag"] == (0.1, 0.2, 0.3) and inbox.messages[0].time == 2.0
 
 

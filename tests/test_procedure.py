@@ -256,7 +256,7 @@ def test_a_device_lost_mid_run_is_74_and_the_backup_restores_it_later():
     report = runner.run()
     assert report["status"] == "failed" and report["reason"] == "device_lost"
     failure = runner.machine.failure
-    assert exit_code(failure.kind(failure.message)) == 74
+    assert exit_code(failure.error(failure.message)) == 74
     assert any("vnhost restore" in n for n in report["notes"])
     # plugged in again: the backup puts the output back
     engine.closed = False

@@ -154,7 +154,7 @@ def test_format_float_is_fixed_point():
 
 def test_parse_async_ymr_sample():
     msg = parse_async(parse_packet(SPEC_EXAMPLES[-2]))
-    assert msg.kind == "YMR"
+    assert msg.header == "YMR"
     assert msg.values["ypr"] == (100.949, -7.330, 0.715)
     assert msg.values["mag"] == (-0.0049, -0.2449, 0.5397)
     assert msg.values["gyro"][2] == -0.000551

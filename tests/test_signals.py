@@ -61,7 +61,7 @@ def test_a_listen_cut_short_by_a_signal_is_not_stepped(tmp_path, phase, signum, 
     report = runner.run()
     failure = runner.machine.failure
     assert report["status"] == "aborted" and report["reason"] == "interrupted", report["message"]
-    assert exit_code(failure.kind(failure.message)) == {signal.SIGINT: 130, signal.SIGTERM: 143}[signum]
+    assert exit_code(failure.error(failure.message)) == {signal.SIGINT: 130, signal.SIGTERM: 143}[signum]
     assert same_output(before, output_map(engine)) and report["flash"] == "untouched"
 
 

@@ -124,7 +124,7 @@ def decode(packet):
 
 
 def message(packet, time=None):
-    """An AsyncMessage of kind ``BIN`` for a whole packet."""
+    """An AsyncMessage with the header ``BIN`` for a whole packet."""
     return AsyncMessage("BIN", decode(packet), time)
 
 

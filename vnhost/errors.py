@@ -82,7 +82,7 @@ class DeviceError(ProtocolError):
 
     def __init__(self, code, request=""):
         if isinstance(code, str):
-            # Built again from its own text, as every class of the family can be (``kind(message)``,
+            # Built again from its own text, as every class of the family can be (``error(message)``,
             # unpickling): keep the text once and recover the code from it.
             match = re.match(r"device error (\d+)", code)
             self.code, self.request = (int(match.group(1)) if match else None), request
@@ -118,7 +118,7 @@ def interrupted_text(signum):
 
 class Interrupted(VnhostError):
     """Stopped by a signal; ``signum`` says which (SIGINT unless told). Like every class of the
-    family it can be built from its message alone (``Interrupted("stopped")``, ``kind(message)``):
+    family it can be built from its message alone (``Interrupted("stopped")``, ``error(message)``):
     the signal is then read from the text where it names one."""
 
     def __init__(self, signum=None, message=None):

@@ -281,8 +281,8 @@ def _numbers(fields):
     return [parse_float(f) for f in fields]
 
 
-AsyncMessage = namedtuple("AsyncMessage", "kind values time")
-AsyncMessage.__doc__ = """An asynchronous output line: ``kind`` is its header ('YMR'), ``values`` a
+AsyncMessage = namedtuple("AsyncMessage", "header values time")
+AsyncMessage.__doc__ = """An asynchronous output line: ``header`` is its header ('YMR'), ``values`` a
 dict of tuples by group ('mag', 'accel', ...; 'temp' and 'pressure' are floats; VNIMU's 'mag' is
 uncompensated, see UNCOMPENSATED_MAG_TYPES), ``time`` when it was received on the reader's clock (None if unknown)."""
 

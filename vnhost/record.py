@@ -93,7 +93,7 @@ class Recording(Transaction):
         t, mag, accel, gyro = self.taken
         for message in got.messages or []:
             values = message.values
-            if "mag" not in values or message.kind == "BIN":
+            if "mag" not in values or message.header == "BIN":
                 continue
             t.append(message.time)
             mag.append(values["mag"])
@@ -170,7 +170,7 @@ def collect(device, seconds, progress=None, binary_rate=None):
         if message is None:
             raise NoResponseError("the device stopped sending asynchronous output")
         values = message.values
-        if "mag" not in values or (message.kind == "BIN") != bool(binary_rate):
+        if "mag" not in values or (message.header == "BIN") != bool(binary_rate):
             continue
         t.append(message.time)
         mag.append(values["mag"])
@@ -201,7 +201,7 @@ def record(device, seconds, progress=None, journal=None, port=None):
     report = Runner(device, port=port, journal=journal, machine=machine, ui=_Progress(progress)).run()
     if report["status"] != "passed":
         failure = machine.failure
-        raise failure.cause if failure.cause is not None else failure.kind(failure.message)
+        raise failure.cause if failure.cause is not None else failure.error(failure.message)
     for note in machine.notes:
         log.warning("%s", note)
     t, mag, accel, gyro = _arrays(*machine.taken, rate=machine.saved[AsyncDataOutputFrequency].rate)

@@ -98,7 +98,7 @@ def calibrate(port, baud, yes, as_json, source, timeout, max_norm_variation, max
     click.echo(text) if as_json else echo(describe_report(report, attended=interactive))
     failure = runner.machine.failure
     if report["status"] != "passed" and failure is not None:
-        raise failure.kind(failure.message)
+        raise failure.error(failure.message)
 
 
 @exits(65, *PORT_CODES, e65="not a solution (it says what the file is), not in Gauss, or not a plausible "

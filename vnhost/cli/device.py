@@ -160,7 +160,7 @@ def stream(port, baud, seconds, as_json, state_dir):
             count += 1
             t = None if message.time is None else round(message.time - start, 4)
             if as_json:
-                click.echo(to_json({"t": t, "type": message.kind, **{
+                click.echo(to_json({"t": t, "type": message.header, **{
                     k: list(v) if isinstance(v, tuple) else v for k, v in message.values.items()}}, indent=None))
             else:
                 echo(describe_async(message, t))

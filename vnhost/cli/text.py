@@ -244,7 +244,7 @@ def describe_async(message, t):
         if isinstance(value, tuple):
             value = " ".join("%+.4f" % v if isinstance(v, float) else str(v) for v in value)
         parts.append("{}={}".format(key, value))
-    return "{:9.3f} VN{} {}".format(t or 0.0, message.kind, " ".join(parts))
+    return "{:9.3f} VN{} {}".format(t or 0.0, message.header, " ".join(parts))
 
 
 MODEL_NAMES = {3: "offsets only", 6: "diagonal", 9: "symmetric", 12: "aligned with gravity"}

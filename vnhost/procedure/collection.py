@@ -184,9 +184,9 @@ def held_still(t, mag, centre=None, moved_deg=MOVED_DEG):
 #: ``refusal``, ``predicted``), the seconds collected, the run's ``Options`` and its ``VehicleRun``.
 Collected = namedtuple("Collected", "host refusal predicted elapsed options vehicle")
 
-#: A verdict that the run cannot pass: the ``Failure`` reason and exit-code class (``kind``) it ends
+#: A verdict that the run cannot pass: the ``Failure`` reason and the error it is raised as (``error``, whose class sets the exit code) it ends
 #: with, and the sentence: what was measured and what to do.
-Hopeless = namedtuple("Hopeless", "reason message kind")
+Hopeless = namedtuple("Hopeless", "reason message error")
 
 
 def gyro_hopeless(c):

@@ -74,10 +74,10 @@ class Options:
 
 
 class Failure(Exception):
-    """A failure with a stable reason code, an exit-code class and a sentence. ``port_closed``: the
+    """A failure with a stable reason code, the error it is raised as (its class sets the exit code) and a sentence. ``port_closed``: the
     port failed, so nothing can be written back (restoring is left to ``vnhost restore``);
     ``cause``: the device's error it stands for, if any (what ``vnhost apply`` raises again)."""
 
-    def __init__(self, reason, message, kind=RejectedError, port_closed=False, cause=None):
+    def __init__(self, reason, message, error=RejectedError, port_closed=False, cause=None):
         super().__init__(message)
-        self.reason, self.message, self.kind, self.port_closed, self.cause = reason, message, kind, port_closed, cause
+        self.reason, self.message, self.error, self.port_closed, self.cause = reason, message, error, port_closed, cause

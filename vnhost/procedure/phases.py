@@ -128,7 +128,7 @@ class Collecting:
             if self.host is not None:    # the report says what the quick fit saw (the gyro check, the still moments)
                 self.alignment = alignment_report(self.host.alignment, False)
             self.notes.append("collection stopped after {:.0f} s: the data so far cannot pass".format(elapsed))
-            raise Failure(verdict.reason, verdict.message, verdict.kind)
+            raise Failure(verdict.reason, verdict.message, verdict.error)
         done_now, held = self.rules.complete(self, elapsed, now)
         limit = self.rules.time_limit(self)
         if answer == "enter" or elapsed >= limit or done_now or held:

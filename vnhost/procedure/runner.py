@@ -122,7 +122,7 @@ class Runner:
             if self.signal is not None and not aborted:
                 aborted = True
                 replacement = m.abort(self._now(), "interrupted", interrupted_text(self.signal),
-                                      kind=lambda message, s=self.signal: Interrupted(s, message))
+                                      error=lambda message, s=self.signal: Interrupted(s, message))
                 if replacement is not None:
                     action = replacement
                     continue
@@ -331,7 +331,7 @@ class Runner:
         while clock.now() < deadline and self.signal is None:
             message = self.device.read_async(timeout=min(0.1, max(deadline - clock.now(), 0.0)))
             if message is not None:
-                if (message.kind == "BIN") == (self.machine.stream == "binary"):   # one stream, not two
+                if (message.header == "BIN") == (self.machine.stream == "binary"):   # one stream, not two
                     messages.append(message)
                 last = clock.now()
             elif clock.now() - last > gap and self.machine.phase != "rollback":
@@ -366,7 +366,7 @@ def apply_solution(device, C, B, backup_dir=None, persist=False, port=None, jour
     report = runner.run()
     failure = runner.machine.failure
     if report["status"] != "passed":
-        raise failure.cause if failure.cause is not None else failure.kind(failure.message)
+        raise failure.cause if failure.cause is not None else failure.error(failure.message)
     return report["backup"], report["notes"]
 
 
@@ -377,5 +377,5 @@ def run_transaction(device, machine, journal=None, port=None):
     machine.result = runner.run()
     failure = machine.failure
     if machine.result["status"] != "passed":
-        raise failure.cause if failure.cause is not None else failure.kind(failure.message)
+        raise failure.cause if failure.cause is not None else failure.error(failure.message)
     return machine

@@ -108,14 +108,14 @@ class Transaction:
 
     # ---- public API --------------------------------------------------------------------------
 
-    def abort(self, now, reason="interrupted", message="interrupted", kind=None):
+    def abort(self, now, reason="interrupted", message="interrupted", error=None):
         """Stop at once (a signal, Ctrl-C): roll back whatever was written. Returns the next action,
         or None while a rollback is already under way (it goes on: a second signal changes nothing)."""
         if self.phase in ("rollback", "done"):
             return None
         self.abort_requested = reason
         if self.failure is None:
-            self.failure = Failure(reason, message, kind or Interrupted)
+            self.failure = Failure(reason, message, error or Interrupted)
         return self._fail_now(now)
 
     def device_rebooted(self, now):
@@ -217,14 +217,14 @@ class Transaction:
     def _device_failed(self, now, exc):
         if isinstance(exc, JournalError) and self.phase == "persist" and not self.persisted:
             self.wnv_sent = False   # the journal is written before WNV is sent: it was not sent
-        kind = type(exc)
+        error = type(exc)
         if isinstance(exc, (PortError, NoDeviceError)):
-            reason, kind = "device_lost", PortError   # it answered when the run began: lost mid-run
+            reason, error = "device_lost", PortError   # it answered when the run began: lost mid-run
         elif isinstance(exc, ConfigError):
             reason = "backup_failed"
         else:
             reason = "protocol_error"
-        return self._fail(now, Failure(reason, str(exc), kind, port_closed=isinstance(exc, PortError), cause=exc))
+        return self._fail(now, Failure(reason, str(exc), error, port_closed=isinstance(exc, PortError), cause=exc))
 
     def _fail(self, now, failure):
         if self.failure is None:
