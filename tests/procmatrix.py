@@ -323,11 +323,14 @@ def _cell(sim, args, how, where, state, files, next_command=True):
     dry = "--dry-run" in args
     calibrate = args[0] == "calibrate" and not dry
     persist = calibrate or "--persist" in args
-    verified_first = any("phase persist" in line for line in seen) or not calibrate
+    # every line of its stderr: the watching thread and communicate() both read the pipe, so a line may
+    # have reached either (a long run's "phase persist" was found in err only, and the cell called lost)
+    stderr_lines = seen + (err or "").splitlines()
+    verified_first = any("phase persist" in line for line in stderr_lines) or not calibrate
     # killed once its run had ended (verified, WNV sent, the journal cleared): nothing left to complete
     # (one WNV: a rollback after WNV would have sent a second)
-    ended = calibrate and len(wnv_lines) == 1 and verified_first and any("phase done" in line for line in seen) \
-        and not journal_before
+    ended = calibrate and len(wnv_lines) == 1 and verified_first \
+        and any("phase done" in line for line in stderr_lines) and not journal_before
     finished = "recognised as finished" in after_cmd.stderr or ended
     differ = []
     if code == 0 or finished:
@@ -357,7 +360,7 @@ def _cell(sim, args, how, where, state, files, next_command=True):
     lost = bool(differ) or (wnv_lines and not verified_first) or after_cmd.returncode != 0
     outcome = "lost" if lost else "survived" if code == 0 or finished else "failed cleanly"
     return {"outcome": outcome, "exit_code": code, "differences": differ, "wnv": len(wnv_lines),
-            "struck": struck_words(struck, seen + (err or "").splitlines()),
+            "struck": struck_words(struck, stderr_lines),
             "wnv_unverified": bool(wnv_lines and not verified_first), "next": after_cmd.stderr.strip()[-300:],
             "second": None if second is None else second.returncode,
             "reason": _reason(out, err)}
