@@ -20,8 +20,6 @@ same device (verification's twelve seconds) are corrected with what the collecti
 are needed: a gyro with the wrong sign or units would make up a lever arm.
 """
 
-import math
-
 import numpy as np
 
 from . import vertical as _vertical

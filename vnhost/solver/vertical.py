@@ -30,7 +30,7 @@ from typing import Optional
 import numpy as np
 
 from .carry import corrected, drift_jacobian as _drift_jacobian, frames as _frames, steps as _steps
-from .stillness import (ACCEL_NOISE_FLOOR, GYRO_SCALE_TOLERANCE, STILL_ACCEL, STILL_MIN_SECONDS, accel_down,
+from .stillness import (ACCEL_NOISE_FLOOR, STILL_ACCEL, STILL_MIN_SECONDS, accel_down,
                         check_gyro, gyro_diagnosis, runs as _runs, still_mask, still_sigma as _still_sigma,
                         unit as _unit)
 
