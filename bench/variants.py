@@ -27,22 +27,13 @@ RUNS = 60              # per device model; --quick: 12
 TIME_TARGET = 1.3      # x the oracle
 
 
-def _tests_path():
-    import sys
-    path = common.os.path.join(common.os.path.dirname(common.HERE), "tests")
-    if path not in sys.path:
-        sys.path.insert(0, path)
-
-
 def _independent():
-    _tests_path()
     from independent.vn100 import IndependentVN100
     return IndependentVN100
 
 
 def _literature():
     """(LiteratureVN100, its matrix(runs, seed0)), or None where that model is not in the tree."""
-    _tests_path()
     try:
         from independent.literature import LiteratureVN100, matrix
     except ImportError:

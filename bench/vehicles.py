@@ -20,7 +20,6 @@ The runs are spread over two processes (each is seeded: the figures do not depen
 
 import math
 import multiprocessing
-import sys
 
 import numpy as np
 
@@ -130,9 +129,6 @@ def _literature_row(name, options, seed):
 
 def _literature():
     """(LiteratureVN100, SCENARIOS) of the literature model, or None where it is not there."""
-    tests = common.os.path.join(common.os.path.dirname(common.HERE), "tests")
-    if tests not in sys.path:
-        sys.path.insert(0, tests)
     from independent.literature import LiteratureVN100
     from independent.scenarios import SCENARIOS
     return LiteratureVN100, SCENARIOS
@@ -177,9 +173,6 @@ def rows_for(label, rows):
 
 
 def _independent():
-    tests = common.os.path.join(common.os.path.dirname(common.HERE), "tests")
-    if tests not in sys.path:
-        sys.path.insert(0, tests)
     from independent.vn100 import IndependentVN100
     return IndependentVN100
 
