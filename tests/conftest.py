@@ -51,6 +51,12 @@ def home_snapshot():
     return seen
 
 
+# One BLAS thread per process: the workers of pytest-xdist (and the CLI run as subprocesses) already keep
+# every core busy, and OpenBLAS's threads on matrices this small spend more CPU than they save. Set
+# before numpy is imported anywhere in this process; subprocesses inherit it.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
 _AT_START = home_snapshot()
 _SESSION_HOME = tempfile.mkdtemp(prefix="vnhost-tests-")
 os.environ.update(_homes(_SESSION_HOME))

@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -274,21 +275,24 @@ def _bash():
     return shutil.which("bash")
 
 
-@pytest.fixture(scope="module")
-def installed(tmp_path_factory):
+def _install(*args):
+    return subprocess.run([_bash(), os.path.join(SCRIPTS, "install.sh")] + list(args), capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_install_into_a_prefix_then_again_then_cron_then_uninstall(tmp_path):
+    """One prefix through the install script's whole life (each install is a pip build of the clone,
+    so they share one test rather than one build per worker): complete, idempotent, the units
+    accepted by systemd-analyze, the cron job instead, and an uninstall that keeps the user's port."""
     if not _bash():
         pytest.skip("no bash")
-    prefix = str(tmp_path_factory.mktemp("prefix"))
-    os.makedirs(os.path.join(prefix, "var", "lib", "prometheus", "node-exporter"))   # as Debian's node_exporter has it
-    first = subprocess.run([_bash(), os.path.join(SCRIPTS, "install.sh"), "--prefix", prefix, "--port",
-                            "/dev/serial/by-id/usb-test", "--python", sys.executable],
-                           capture_output=True, text=True, timeout=600)
+    prefix = str(tmp_path / "prefix")
+    metrics_dir = os.path.join(prefix, "var", "lib", "prometheus", "node-exporter")
+    os.makedirs(metrics_dir)                     # as Debian's node_exporter has it
+    first = _install("--prefix", prefix, "--port", "/dev/serial/by-id/usb-test", "--python", sys.executable)
     assert first.returncode == 0, first.stdout + first.stderr
-    return prefix, first
 
-
-def test_install_into_a_prefix_is_complete_and_idempotent(installed):
-    prefix, first = installed
+    # complete
     units = os.path.join(prefix, "etc", "systemd", "system")
     vnhost_bin = os.path.join(prefix, "opt", "vnhost", "venv", "bin", "vnhost")
     assert sorted(os.listdir(units)) == ["vnhost-calibrate.service", "vnhost-calibrate.timer",
@@ -296,27 +300,45 @@ def test_install_into_a_prefix_is_complete_and_idempotent(installed):
     service = open(os.path.join(units, "vnhost-check.service")).read()
     assert "ExecStart={} check".format(vnhost_bin) in service and "Type=oneshot" in service
     assert "SupplementaryGroups=dialout" in service and "TimeoutStartSec=" in service and "@" not in service
-    metrics_dir = os.path.join(prefix, "var", "lib", "prometheus", "node-exporter")
     assert "Environment=VNHOST_METRICS_DIR={}\n".format(metrics_dir) in service
     assert "VNHOST_PORT=/dev/serial/by-id/usb-test" in open(os.path.join(prefix, "etc", "default", "vnhost")).read()
     assert "skipped (--prefix): useradd" in first.stdout
     assert subprocess.run([vnhost_bin, "--version"], capture_output=True, timeout=60).returncode == 0
-    again = subprocess.run([_bash(), os.path.join(SCRIPTS, "install.sh"), "--prefix", prefix, "--port", "/dev/other"],
-                           capture_output=True, text=True, timeout=600)
+
+    # the units as systemd reads them
+    analyze = shutil.which("systemd-analyze")
+    if analyze:
+        names = sorted(os.path.join(units, n) for n in os.listdir(units))
+        result = subprocess.run([analyze, "verify", "--man=no"] + names, capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0 and result.stderr.strip() == "", result.stderr
+    else:
+        warnings.warn("systemd-analyze is not installed: the rendered units were not verified")
+
+    # idempotent
+    again = _install("--prefix", prefix, "--port", "/dev/other")
     assert again.returncode == 0, again.stderr
     assert again.stdout.count("unchanged ") == 4 and "kept " + os.path.join(prefix, "etc", "default", "vnhost") \
         in again.stdout and "virtual environment" in again.stdout and "exists" in again.stdout
 
+    # the cron job instead of the timers
+    cron = _install("--prefix", prefix, "--cron")
+    assert cron.returncode == 0, cron.stderr
+    line = [x for x in open(os.path.join(prefix, "etc", "cron.d", "vnhost")) if x[:1].isdigit()]
+    assert len(line) == 1
+    fields = line[0].split(None, 6)
+    assert fields[5] == "vnhost" and fields[6].startswith("flock -n /run/lock/vnhost-cron.lock ")
+    assert "/dev/tty" not in fields[6]            # the lock is its own file, not the device
+    assert "\nVNHOST_METRICS_DIR={}\n".format(metrics_dir) in open(os.path.join(prefix, "etc", "cron.d", "vnhost")).read()
+    open(os.path.join(metrics_dir, "vnhost-100015800.prom"), "w").close()   # what vnhost would have written
 
-def test_rendered_units_pass_systemd_analyze_verify(installed):
-    analyze = shutil.which("systemd-analyze")
-    if not analyze:
-        pytest.skip("systemd-analyze is not installed")
-    prefix, _ = installed
-    units = os.path.join(prefix, "etc", "systemd", "system")
-    names = sorted(os.path.join(units, n) for n in os.listdir(units))
-    result = subprocess.run([analyze, "verify", "--man=no"] + names, capture_output=True, text=True, timeout=120)
-    assert result.returncode == 0 and result.stderr.strip() == "", result.stderr
+    # uninstall
+    removed = _install("--prefix", prefix, "--uninstall")
+    assert removed.returncode == 0, removed.stderr
+    assert not os.path.exists(os.path.join(prefix, "opt", "vnhost"))
+    assert not os.listdir(os.path.join(prefix, "etc", "systemd", "system"))
+    assert not os.path.exists(os.path.join(prefix, "etc", "cron.d", "vnhost"))
+    assert os.path.exists(os.path.join(prefix, "etc", "default", "vnhost"))   # the user's port is kept
+    assert os.listdir(metrics_dir) == []          # no longer updated, vnhost's metrics go; the folder stays
 
 
 def test_dry_run_prints_and_changes_nothing(tmp_path):
@@ -332,30 +354,6 @@ def test_dry_run_prints_and_changes_nothing(tmp_path):
     system = subprocess.run([_bash(), os.path.join(SCRIPTS, "install.sh"), "--dry-run", "--uninstall"],
                             capture_output=True, text=True, timeout=60)
     assert system.returncode == 0 and ("would run" in system.stdout or "kept" in system.stdout), system.stdout
-
-
-def test_cron_install_and_uninstall(tmp_path, installed):
-    prefix, _ = installed
-    cron = subprocess.run([_bash(), os.path.join(SCRIPTS, "install.sh"), "--prefix", prefix, "--cron"],
-                          capture_output=True, text=True, timeout=600)
-    assert cron.returncode == 0, cron.stderr
-    line = [x for x in open(os.path.join(prefix, "etc", "cron.d", "vnhost")) if x[:1].isdigit()]
-    assert len(line) == 1
-    fields = line[0].split(None, 6)
-    assert fields[5] == "vnhost" and fields[6].startswith("flock -n /run/lock/vnhost-cron.lock ")
-    assert "/dev/tty" not in fields[6]            # the lock is its own file, not the device
-    metrics_dir = os.path.join(prefix, "var", "lib", "prometheus", "node-exporter")
-    assert "\nVNHOST_METRICS_DIR={}\n".format(metrics_dir) in open(os.path.join(prefix, "etc", "cron.d", "vnhost")).read()
-    open(os.path.join(metrics_dir, "vnhost-100015800.prom"), "w").close()   # what vnhost would have written
-
-    removed = subprocess.run([_bash(), os.path.join(SCRIPTS, "install.sh"), "--prefix", prefix, "--uninstall"],
-                             capture_output=True, text=True, timeout=120)
-    assert removed.returncode == 0, removed.stderr
-    assert not os.path.exists(os.path.join(prefix, "opt", "vnhost"))
-    assert not os.listdir(os.path.join(prefix, "etc", "systemd", "system"))
-    assert not os.path.exists(os.path.join(prefix, "etc", "cron.d", "vnhost"))
-    assert os.path.exists(os.path.join(prefix, "etc", "default", "vnhost"))   # the user's port is kept
-    assert os.listdir(metrics_dir) == []          # no longer updated, vnhost's metrics go; the folder stays
 
 
 def test_the_cron_command_runs_and_skips_while_another_run_holds_its_lock(tmp_path):
