@@ -16,6 +16,11 @@ the vertical offset as they were) and full 3-D offsets with the reference (the v
 the field's known vertical part too; soft iron identity).
 
     python bench/vehicles.py [--quick] [--markdown]
+    python bench/vehicles.py --scenario car_park [--scenario ...] [--seeds 1-5] [--jobs 2]
+
+``--scenario``: the literature model's vehicle scenarios only (``tests/independent/scenarios.py``), one
+line a run: status, prediction, bound, the true worst and RMS over the reported envelope of the
+registers the device ends with (its ``final_truth``), whether the bound covers it.
 
 The runs are spread over two processes (each is seeded: the figures do not depend on it).
 """
@@ -123,8 +128,7 @@ def _literature_row(name, options, seed):
     if report["solution"] is None or e is None:
         return row
     keys = ("roll_deg", "pitch_deg", "roll_centre_deg", "pitch_centre_deg")
-    true = engine.heading_errors(np.array(report["solution"]["C"]), np.array(report["solution"]["B"]),
-                                 {k: e[k] for k in keys})
+    true = engine.final_truth({k: e[k] for k in keys})["over_envelope"]     # the registers it ends with
     A, c = engine.dev.raw_model(engine._t)
     world = type("World", (), {"soft_iron": np.asarray(A), "hard_iron": np.asarray(c), "field_ned": np.asarray(f)})
     planar, three = offsets_only(run["collected"], reference)
@@ -209,5 +213,34 @@ def run(quick=False):
     return out
 
 
+def scenario_runs(argv):
+    """``--scenario NAME ... [--seeds 1-5] [--jobs N]``: one line per literature run, then a summary."""
+    import argparse
+    p = argparse.ArgumentParser()
+    p.add_argument("--scenario", action="append", required=True)
+    p.add_argument("--seeds", default="1-3")
+    p.add_argument("--jobs", type=int, default=2)
+    a = p.parse_args(argv)
+    lo, _, hi = a.seeds.partition("-")
+    jobs = [(name, {}, seed, "literature") for name in a.scenario for seed in range(int(lo), int(hi or lo) + 1)]
+    fmt = lambda x: "-" if x is None else "{:.2f}".format(x)
+    good = 0
+    with multiprocessing.Pool(a.jobs) as pool:
+        for r in pool.imap(_one, jobs):
+            ok = (r["status"] == "passed" and r["worst"] < WORST_TARGET and r["rms"] < RMS_TARGET
+                  and r["bound"] >= r["worst"])
+            good += ok
+            print("{:<11} seed {}  {:<20} predicted {:>5}  bound {:>5}  true worst {:>5}  RMS {:>5}  collect {:>4} s  {}".format(
+                r["vehicle"], r["seed"], r["status"] if r["status"] == "passed" else r["reason"], fmt(r["predicted"]),
+                fmt(r["bound"]), fmt(r.get("worst")), fmt(r.get("rms")), "%.0f" % (r["collect"] or 0),
+                "ok" if ok else "MISS"), flush=True)
+    print("{} of {} within target (worst < {}, RMS < {} deg) and covered".format(good, len(jobs), WORST_TARGET,
+                                                                                 RMS_TARGET))
+
+
 if __name__ == "__main__":
-    common.main(run)
+    import sys
+    if "--scenario" in sys.argv:
+        scenario_runs(sys.argv[1:])
+    else:
+        common.main(run)
