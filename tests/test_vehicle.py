@@ -133,6 +133,19 @@ def test_the_envelope_jacobian_is_the_derivative_of_its_whitened_residuals():
         assert np.max(np.abs(numeric - J[:, j])) <= 1e-6 * np.max(np.abs(J[:, j])), name
 
 
+def test_a_heading_held_long_is_one_look_at_the_vertical():
+    # a car that drives straight for minutes after its circles: its one heading is not minutes of looks at the vertical
+    from vnhost.solver.envelope import heading_looks
+    circles = np.radians(np.arange(720) + 0.5)          # one sample a degree, two circles
+    ring = np.column_stack([np.cos(circles), np.sin(circles), np.zeros(720)])
+    assert np.array_equal(heading_looks(ring, 40.0), np.full(720, 40.0))  # turning: the correlation time's count
+    wobble = 0.3 + np.radians(3.0) * np.sin(np.arange(3000) / 20.0)     # a straight, the waves' yaw on it
+    straight = np.column_stack([np.cos(wobble), np.sin(wobble), np.zeros(3000)])
+    looks = heading_looks(np.vstack([ring, straight]), 40.0)
+    assert np.array_equal(looks[:700], np.full(700, 40.0))
+    assert np.all(looks[720:] == looks[-1]) and 3000 <= looks[-1] <= 3030        # the straight: one look
+
+
 def test_recognition_tells_a_vehicle_from_a_hand_and_a_parked_car():
     assert motion(recorded("car", 60.0)[1])["tilt_deg"] < 15
     assert motion(recorded("tumble", 20.0)[1]) is not None

@@ -25,7 +25,8 @@ The heading error the solution is predicted to leave is computed over the envelo
 (any heading, roll and pitch within the ranges seen), from the estimated parameters' covariance
 and, propagated through the fit, the plausible error of those kept and of the reference itself.
 Headings at attitudes outside the envelope are not covered. The vertical's error is correlated over
-``correlation_seconds``: each sample's share of it is counted once per correlation time.
+``correlation_seconds``: the fit counts each sample's share of it once per correlation time, and
+a straight's heading held once however long it is held (``heading_looks``).
 """
 
 import copy
@@ -37,7 +38,7 @@ import numpy as np
 
 from ..errors import NotEnoughDataError, RejectedError
 from ..geometry import matrix_from_ypr
-from .lean import GRAVITY, Lean, fit_lean
+from .lean import GRAVITY, STRAIGHT_DPS, Lean, fit_lean, rates as course_rates
 from .fit import DEFAULT_DIP_DEG, MAX_DILUTION, PREDICTION_SIGMAS, heading_sigma_deg, planar_offsets
 from . import envelope_model as model
 from .data import Samples
@@ -55,6 +56,8 @@ MAX_SECANT = 5.0                 # the next round's velocity goes at most this f
 MIN_GYRO_TURN_DEG = 90.0         # the gyro is judged against the field's turn once it has turned this far
 ENVELOPE_PERCENTILE = 0.5        # the roll and pitch ranges seen: between these percentiles (and 100 - it)
 MIN_HALF_RANGE_DEG = 1.0         # an envelope never narrower than this (the grid's roll and pitch)
+HEADING_SECTOR_DEG = 30.0        # the vertical's error repeats while the heading is held: a stretch within this of one
+                                 # heading is one look at it at most (its bias 30 deg apart agrees to cos 30 = 0.87)
 NOT_COVERED = ("headings at roll or pitch outside this envelope are not covered: what is said holds over the "
                "attitudes the vehicle took in this run")
 
@@ -193,6 +196,33 @@ def _levelled_information(lean, Q):
     return np.linalg.inv(cov + 1e-12 * np.eye(2))
 
 
+def heading_looks(h, per_look):
+    """Per sample (``h``: the field less the offsets, levelled, in time order: its heading), how many
+    samples the vertical equation's tilt part counts as one look at the vertical's error: ``per_look``
+    (its correlation time), or the whole stretch in which the heading stays within HEADING_SECTOR_DEG
+    of where the stretch began, where that is longer.
+
+    What leans the vertical on a vehicle is not all white: part of it follows the tilt and the
+    accelerometer (the filter's lag behind a car park's slopes, the lever arm's accelerations, the
+    accelerometer's bias), and its error in the vertical equation is that tilt error times the field
+    across the vertical, the same for as long as the vehicle holds its heading. Turning, the headings'
+    errors turn with the field and cancel in the rotation about the vertical; held at one heading (a
+    car driving straight for two minutes after its circles) they do not, and counted once per
+    correlation time they pulled that rotation 1.65 deg on the literature model's car (its true
+    vertical: 0.01 deg). So a heading held is one look, not minutes of them; the covariance, from the
+    same weights, says so. ``_problem`` applies it where the course is straight (``lean.STRAIGHT_DPS``):
+    a turn's slow reversal is where the lean is told apart, and holds its heading seconds, not minutes."""
+    heading = np.unwrap(np.arctan2(h[:, 1], h[:, 0]))
+    width = math.radians(HEADING_SECTOR_DEG)
+    out = np.full(len(h), float(per_look))
+    begin = 0
+    for i in range(1, len(h) + 1):
+        if i == len(h) or abs(heading[i] - heading[begin]) >= width:
+            out[begin:i] = max(float(per_look), float(i - begin))
+            begin = i
+    return out
+
+
 def _problem(samples, vert, reference, C0, B_seed, lean, Q=None):
     """(the envelope model's Problem, Q, trusted, the start Cq, Bq) for one fit with a given vertical
     (levelled by ``Q``, or by the vertical's mean)."""
@@ -207,8 +237,12 @@ def _problem(samples, vert, reference, C0, B_seed, lean, Q=None):
     turn = None
     if samples.gyro is not None:   # the rate about the vertical, for the lean of the vertical in turns
         turn = turn_rate(np.asarray(samples.gyro, float)[trusted] @ Q.T, down)[:, None] * down
-    problem = model.Problem(np.asarray(samples.mag, float) @ Q.T, trusted, down, F * math.cos(dip) * vert.sigma[trusted],
-                            max(1.0, vert.correlation_seconds / max(dt, 1e-3)), F, dip, turn)
+    X = np.asarray(samples.mag, float) @ Q.T
+    per_look = max(1.0, vert.correlation_seconds / max(dt, 1e-3))
+    if samples.gyro is not None and samples.t is not None and len(samples) > 2:   # a straight: its heading held
+        straight = np.abs(course_rates(samples.t, samples.gyro, vert.down)[0][trusted]) < math.radians(STRAIGHT_DPS)
+        per_look = np.where(straight, heading_looks(X[trusted] - Q @ B_seed, per_look), per_look)
+    problem = model.Problem(X, trusted, down, F * math.cos(dip) * vert.sigma[trusted], per_look, F, dip, turn)
     information = problem.velocity_information = _levelled_information(lean, Q)
     Cq, Bq = Q @ C0 @ Q.T, Q @ B_seed
     # the offset along the vertical from the vertical equation, which is linear in it (the norm has a
@@ -232,7 +266,7 @@ def _fit(samples, vert, reference, C0, B0, B_seed, lean=None):
         _, J = problem.jacobian(C, B)
         JtJ = J.T @ J
         H = model.marginal(JtJ, information)
-        supported, judged = model.select(H, model.ideal_information(problem, C, len(problem.X), int(np.sum(trusted))),
+        supported, judged = model.select(H, model.ideal_information(problem, C, len(problem.X), problem.vertical_rows()),
                                          held)
         dilution = np.where(held, dilution, judged)   # a held parameter's as judged when it was first held
         if np.array_equal(held, ~supported):
@@ -289,7 +323,8 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     fitted, velocity = best
     C, B, H, held, supported, dilution, Q, trusted, problem, _, _ = fitted
     F = reference.strength_g
-    cov = model.covariance(H, held, (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg)))
+    reference_sigma = (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg))
+    cov = model.covariance(H, held, reference_sigma)
     C_body, B_body = Q.T @ C @ Q, Q.T @ B
     T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
     cov = T @ cov @ T.T

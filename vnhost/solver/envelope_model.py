@@ -94,6 +94,12 @@ class Problem:
         self.velocity_information = None   # 2 x 2: the lean fit's on the velocity left (None: VELOCITY_RANGE)
         self.renoise(None, None)
 
+    def vertical_rows(self):
+        """How many rows the vertical equation counts for: each sample counted as ``per_look`` says,
+        against the fewest per look (a heading held long counts as one look)."""
+        look = np.asarray(self.per_look, float) * np.ones(len(self.down))
+        return float(np.sum(np.min(look) / look)) if len(look) else 0.0
+
     def renoise(self, C, B, noise=None):
         """The magnetometer's noise from the norm's residuals at (C, B) (or as given): each residual
         over the gain by which C passes the noise to it."""
@@ -247,7 +253,7 @@ def ideal_information(problem, C, rows_n, rows_v):
     Z = problem.F * np.einsum("aji,j->ai", rotations, unit)
     a = len(Z)
     ideal = Problem(Z @ np.linalg.inv(C).T, np.ones(a, bool), rotations[:, 2, :],
-                    np.full(a, float(np.median(problem.tilt))), problem.per_look, problem.F, problem.dip)
+                    np.full(a, float(np.median(problem.tilt))), float(np.min(problem.per_look)), problem.F, problem.dip)
     ideal.renoise(None, None, problem.sigma_n)
     _, J = ideal.jacobian(C, np.zeros(3))
     weights = np.concatenate([np.full(a, rows_n / a), np.full(a, rows_v / a)])
