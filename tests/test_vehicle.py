@@ -133,49 +133,6 @@ def test_the_envelope_jacobian_is_the_derivative_of_its_whitened_residuals():
         assert np.max(np.abs(numeric - J[:, j])) <= 1e-6 * np.max(np.abs(J[:, j])), name
 
 
-def _small_problem(per_look, noise=None):
-    """A small envelope Problem on random data (as the Jacobian's test), per_look and the magnetometer's noise as given."""
-    from vnhost.solver import envelope_model as model
-    rng = np.random.default_rng(3)
-    trusted = rng.random(200) < 0.8
-    down = rng.normal(size=(int(trusted.sum()), 3)) * 0.05 + [0.0, 0.0, 1.0]
-    down /= np.linalg.norm(down, axis=1)[:, None]
-    problem = model.Problem(rng.normal(size=(200, 3)) * 0.3 + [0.1, 0.0, 0.4], trusted, down,
-                            np.full(len(down), 0.002), per_look, 0.5, 1.0, rng.normal(size=down.shape) * 0.1)
-    C, B = np.eye(3) + rng.normal(size=(3, 3)) * 0.05, rng.normal(size=3) * 0.05
-    problem.renoise(C, B, noise)
-    return problem, C, B
-
-
-def test_the_held_tilts_covariance_is_the_white_models_where_each_sample_is_its_own_look():
-    # one row per block and one sample per look: the held tilt is white noise, and the sandwich is the fit's inverse
-    from vnhost.solver import envelope_model as model
-    problem, C, B = _small_problem(1.0)
-    problem.blocks = np.arange(len(problem.down))
-    held = np.zeros(len(model.NAMES), bool)
-    held[[6, 9]] = True
-    _, J = problem.jacobian(C, B)
-    white = model.covariance(model.marginal(J.T @ J), held, (0.005, 0.01))
-    np.testing.assert_allclose(model.block_covariance(problem, C, B, held, (0.005, 0.01)), white,
-                               rtol=1e-6, atol=1e-12 * np.max(np.abs(white)))
-
-
-def test_a_tilt_held_over_a_block_tells_less_about_what_turns_within_it_than_the_white_count_says():
-    # the field across the vertical turns from row to row here (as a car's circle turns it): a tilt held
-    # over 40 rows is nearly orthogonal to that, where the white model counts the 40 rows as one look
-    from vnhost.solver import envelope_model as model
-    problem, C, B = _small_problem(40.0, noise=1e-4)      # the tilt's error the larger
-    problem.blocks = np.arange(len(problem.down)) // 40
-    held = np.zeros(len(model.NAMES), bool)
-    _, J = problem.jacobian(C, B)
-    white = model.covariance(model.marginal(J.T @ J), held, (0.005, 0.01))
-    block = model.block_covariance(problem, C, B, held, (0.005, 0.01))
-    rot_z = model.NAMES.index("rot_z")                    # seen only through the vertical equation
-    assert block[rot_z, rot_z] < 0.25 * white[rot_z, rot_z]
-    assert np.all(np.diag(block) <= np.diag(white) * (1 + 1e-6)) and np.all(np.linalg.eigvalsh(block) > 0)
-
-
-
 def test_a_heading_held_long_is_one_look_at_the_vertical():
     # a car that drives straight for minutes after its circles: its one heading is not minutes of looks at the vertical
     from vnhost.solver.envelope import heading_looks

@@ -142,8 +142,7 @@ class VehicleRun:
             return                                      # a fit of minutes of data is costly: one every REFIT_SECONDS
         self._fitted_at = float(data.t[-1])
         try:
-            self.solution, self.refusal = fit_envelope(data, self.reference, prior, lean_rounds=QUICK_LEAN_ROUNDS,
-                                                       held_tilt=False), None
+            self.solution, self.refusal = fit_envelope(data, self.reference, prior, lean_rounds=QUICK_LEAN_ROUNDS), None
             self.predicted = self.solution.predicted_heading_error_deg
         except VnhostError as exc:
             self.solution, self.refusal, self.predicted = None, exc, math.inf

@@ -26,9 +26,7 @@ The heading error the solution is predicted to leave is computed over the envelo
 and, propagated through the fit, the plausible error of those kept and of the reference itself.
 Headings at attitudes outside the envelope are not covered. The vertical's error is correlated over
 ``correlation_seconds``: the fit counts each sample's share of it once per correlation time, and
-a straight's heading held once however long it is held (``heading_looks``); the covariance is that
-of what the fit did with the error as it is, one tilt held over each correlation time and seen
-through the field across the vertical as it turns (``envelope_model.block_covariance``).
+a straight's heading held once however long it is held (``heading_looks``).
 """
 
 import copy
@@ -245,9 +243,6 @@ def _problem(samples, vert, reference, C0, B_seed, lean, Q=None):
         straight = np.abs(course_rates(samples.t, samples.gyro, vert.down)[0][trusted]) < math.radians(STRAIGHT_DPS)
         per_look = np.where(straight, heading_looks(X[trusted] - Q @ B_seed, per_look), per_look)
     problem = model.Problem(X, trusted, down, F * math.cos(dip) * vert.sigma[trusted], per_look, F, dip, turn)
-    if samples.t is not None:      # the vertical's error, held over its correlation time: one block of it per that long
-        t = np.asarray(samples.t, float)[trusted]
-        problem.blocks = np.floor((t - t[0]) / max(vert.correlation_seconds, 1e-3)).astype(int)
     information = problem.velocity_information = _levelled_information(lean, Q)
     Cq, Bq = Q @ C0 @ Q.T, Q @ B_seed
     # the offset along the vertical from the vertical equation, which is linear in it (the norm has a
@@ -282,7 +277,7 @@ def _fit(samples, vert, reference, C0, B0, B_seed, lean=None):
     return C, B, H, held, supported, dilution, Q, trusted, problem, lean, Q.T @ problem.u
 
 
-def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROUNDS, vert_lean=None, held_tilt=True):
+def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROUNDS, vert_lean=None):
     """The EnvelopeSolution for ``samples`` (a ``Samples`` with accelerometer, gyro and times) of a
     vehicle's motion, given a ``reference.Reference``; ``prior`` (C, B) is what the data do not
     support is kept from (register 23 as found; identity in its own output frame).
@@ -292,10 +287,7 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     the gyro's blend with the accelerometer passes only part of the lean, so one fit sees part of it
     (``lean_rounds`` at most: fewer for a quick look while data come in). ``vert`` given, the vertical
     is that, and ``vert_lean`` the ``lean.Lean`` already out of it (its uncertainty the prior of the
-    fit's own lean terms): a held-out fit shares the final fit's (``envelope_holdout``). The covariance
-    is that of the vertical's error held over each correlation time (``envelope_model.block_covariance``);
-    ``held_tilt`` False: the white count's, which errs large (the quick fits while collecting: collection
-    goes on until even that meets its target, and never stops on a prediction the final fit exceeds)."""
+    fit's own lean terms): a held-out fit shares the final fit's (``envelope_holdout``)."""
     if samples.accel is None:
         raise RejectedError("a vehicle's calibration needs the accelerometer (the vertical) beside the magnetometer")
     if len(samples) < MIN_SAMPLES:
@@ -332,8 +324,7 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     C, B, H, held, supported, dilution, Q, trusted, problem, _, _ = fitted
     F = reference.strength_g
     reference_sigma = (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg))
-    cov = (model.block_covariance(problem, C, B, held, reference_sigma) if held_tilt and problem.blocks is not None
-           else model.covariance(H, held, reference_sigma))
+    cov = model.covariance(H, held, reference_sigma)
     C_body, B_body = Q.T @ C @ Q, Q.T @ B
     T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
     cov = T @ cov @ T.T

@@ -91,7 +91,6 @@ class Problem:
         self.tilt, self.per_look = tilt, per_look
         self.turn = np.zeros_like(down) if turn is None else turn   # the turn rate about the vertical (rad/s), trusted rows
         self.u = np.zeros(3)
-        self.blocks = None                 # trusted rows: the block of the vertical's correlated error each is in
         self.velocity_information = None   # 2 x 2: the lean fit's on the velocity left (None: VELOCITY_RANGE)
         self.renoise(None, None)
 
@@ -307,46 +306,6 @@ def covariance(H, held, reference_sigma):
     inverse = np.linalg.inv(A)
     leak = -inverse @ H[:k, k:]
     return inverse + (leak * np.asarray(reference_sigma) ** 2) @ leak.T
-
-
-def block_covariance(problem, C, B, held, reference_sigma):
-    """The twelve's covariance as ``covariance``, with the vertical's error as it is: not white with
-    its variance counted ``per_look`` times, but one tilt held over each of ``problem.blocks`` (its
-    correlation time) and seen through the field across the vertical, which turns as the vehicle turns.
-    The fit weighs each sample as the white model does (that estimate stands); this is the covariance of
-    what it did (the sandwich A^-1 (J' S J + P) A^-1, S the whitened residuals' covariance under the held
-    tilt). For what changes slower than the correlation time the two agree; the waves' roll (2-5 s) and
-    a turn's field (a car's circle: 160 deg in 8 s) change faster, and a tilt held over the block is
-    nearly orthogonal to them: the white model's count undersells what they show."""
-    k, m = len(NAMES), len(MOTION)
-    Y = problem.X - B
-    Z = Y @ C.T
-    n = np.sqrt(_dot(Z, Z))
-    _, J = problem.jacobian(C, B)
-    noise = problem._noise(Z, n, C)
-    e = 1.0 / np.sqrt(noise[6])                           # the vertical rows' whitening
-    t, N = problem.trusted, len(n)
-    Zv = Z[t]
-    g = Zv - _dot(Zv, problem.down)[:, None] * problem.down   # the field across the vertical: a tilt's gain
-    sigma = problem.tilt / np.maximum(np.linalg.norm(g, axis=1), 1e-12)   # the tilt's sigma (radians)
-    Jv = J[N:]
-    white = e ** 2 * problem.tilt ** 2 * np.asarray(problem.per_look, float) * np.ones(len(e))
-    M = J.T @ J - (Jv * white[:, None]).T @ Jv            # the white model's tilt part out ...
-    G = (e * sigma)[:, None] * g                          # ... and the held tilt's in, block by block
-    for b in np.unique(problem.blocks):
-        rows = problem.blocks == b
-        S = G[rows].T @ Jv[rows]                          # 3 x columns
-        M += S.T @ S
-    params = np.r_[0:k + m]
-    P = _prior_matrix(held, problem.velocity_information)
-    A = J[:, params].T @ J[:, params] + P
-    Ainv = np.linalg.inv(A)
-    full = Ainv @ (M[np.ix_(params, params)] + P) @ Ainv
-    leak = -Ainv @ (J[:, params].T @ J[:, k + m:])         # the reference's own error, through the fit
-    full = full + (leak * np.asarray(reference_sigma) ** 2) @ leak.T
-    return full[:k, :k]
-
-
 
 
 def to_heading_parameters(C_levelled, Q, C_body, heading_names):
