@@ -134,6 +134,8 @@ def test_the_transport_maps_a_malformed_url_to_a_config_error_and_runs_on_the_ba
     from vnhost.port import Transport, WallClock
     with pytest.raises(ConfigError, match="unknown simulator option 'colour'"):
         Transport.open("vnsim://?colour=blue")
+    with pytest.raises(ConfigError, match=r"^cannot open loop://\?x=1: "):   # pyserial's own handler's KeyError
+        Transport.open("loop://?x=1")
     transport = Transport.open("vnsim://?speed=max")
     try:
         assert transport.clock is transport.serial.clock and transport.clock.virtual

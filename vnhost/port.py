@@ -312,6 +312,14 @@ class Transport:
         except OSError as exc:
             uucp_unlock(lock_file)
             raise PortError("cannot open {}: {}".format(name, exc)) from None
+        except (KeyError, IndexError) as exc:
+            uucp_unlock(lock_file)
+            if path:
+                raise
+            # pyserial's loop:// formats its own "expected a string in the form" message with the
+            # braces of its usage in it, so a bad option comes out as a KeyError: still a bad URL
+            raise ConfigError("cannot open {}: its handler could not read the URL's options ({}: {})".format(
+                name, type(exc).__name__, exc)) from None
         except BaseException:
             uucp_unlock(lock_file)
             raise
