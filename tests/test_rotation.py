@@ -113,3 +113,20 @@ def test_a_wrong_gyro_makes_up_no_lever_arm():
 def test_the_backstop_and_the_unmeasured_rotation_say_where_they_come_from():
     assert alignment.MAX_ROTATION_DEG >= 20.0            # strong soft iron and a sensor askew reach 10-15 deg
     assert alignment.unmeasured()[0, 0] == pytest.approx(math.radians(alignment.UNMEASURED_ROTATION_DEG / 3) ** 2)
+
+
+def test_the_halves_difference_leaves_out_the_error_both_halves_share():
+    # one gyro fit for the whole record moves both halves' rotations: what both move alike does not
+    # separate them, and a frame that moved by half a degree halfway is then seen (its chi-square was
+    # 5.6 with the shared part counted twice in the difference, under the 16.3 a fault needs)
+    first, _ = simulate(40, seed=4, hand_accel=0.3, soft_iron=_soft_iron(2.0, axis=(0, 0, 1), stretch=(1.1, 0.95, 1)))
+    second, _ = simulate(40, seed=4, hand_accel=0.3, soft_iron=_soft_iron(2.5, axis=(0, 0, 1), stretch=(1.1, 0.95, 1)))
+    moved = Samples(np.where((first.t < 20)[:, None], first.mag, second.mag), first.t, first.accel, first.gyro, "G")
+    assert fit(first).alignment["consistent"] is True
+    assert fit(moved).alignment["consistent"] is False
+    S = np.diag([1.0, 2.0])
+    G = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    part = {"own": np.eye(3) * 1e-6, "shared": (G, S), "lag_gain": None}
+    assert np.allclose(alignment._difference_cov(part, dict(part)), 2e-6 * np.eye(3))
+    other = dict(part, shared=(2 * G, S))
+    assert np.allclose(alignment._difference_cov(part, other), 2e-6 * np.eye(3) + G @ S @ G.T)

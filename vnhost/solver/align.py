@@ -152,6 +152,7 @@ def _estimate(looks, pick, vert):
     meat = _correlated(A, times, vert.correlation_seconds) + (J * (w * white)[:, None]).T @ (J * (w * white)[:, None])
     Hinv = np.linalg.pinv(H_full)
     cov = Hinv @ meat @ Hinv
+    own, G, shared_cov = cov, None, None
     if vert.shared is not None and vert.source != "still moments":
         # the part of the vertical's error all samples share (gravity's direction and the gyro's
         # bias and scale, as fitted) moves the rotation as one: G = H^-1 sum_i w_i J_i (v_i . dd_i/dx)
@@ -160,6 +161,7 @@ def _estimate(looks, pick, vert):
         dd = np.einsum("ni,nij->nj", V, sensitivity[trusted])
         G = Hinv @ ((J * w[:, None]).T @ (dd - np.average(dd, axis=0, weights=w)))
         cov = cov + G @ shared_cov @ G.T
+    K = np.eye(len(cov))      # how the estimate, and so each of its errors, passes into the result
     if lag is not None:
         # what the data say of (rotation, lag), combined with what is known of the lag beforehand
         # (MAG_DELAY_PRIOR_S): where the motion cannot tell a lag from a rotation (turning the same way
@@ -167,10 +169,17 @@ def _estimate(looks, pick, vert):
         x = np.concatenate([np.zeros(3), [delay]])
         info = np.linalg.pinv(cov)
         cov = np.linalg.inv(info + np.diag([0.0, 0.0, 0.0, MAG_DELAY_PRIOR_S ** -2]))
-        x_post = cov @ (info @ x)
+        K = cov @ info
+        x_post = K @ x
         Q = rotation_vector(x_post[:3]) @ Q
         result.update({"Q": Q, "delay": float(x_post[3])})
-    result.update({"cov": cov[:3, :3], "theta": rotation_vector_of(Q)})
+    # the parts of the error, for the difference of two estimates from one record (``_halves``): the
+    # estimate's own (tilt and field noise), the vertical's shared part (G dx for the one dx of the
+    # whole record's gyro fit), and, where a lag was fitted, what its prior's pull leaves of the one
+    # true lag (K's last column against it)
+    result.update({"cov": cov[:3, :3], "theta": rotation_vector_of(Q), "own": (K @ own @ K.T)[:3, :3],
+                   "shared": None if G is None else ((K @ G)[:3], shared_cov),
+                   "lag_gain": None if lag is None else (np.eye(4) - K)[:3, 3]})
     return result
 
 
@@ -190,10 +199,29 @@ def _halves(looks, vert):
                "sigma_deg": math.degrees(math.sqrt(max(float(np.linalg.eigvalsh(f["cov"])[-1]), 0.0)))}
               for f in found]
     d = found[0]["theta"] - found[1]["theta"]
-    chi2 = float(d @ np.linalg.solve(found[0]["cov"] + found[1]["cov"], d))
+    chi2 = float(d @ np.linalg.solve(_difference_cov(*found), d))
     for h in halves:
         h["difference_chi2"] = chi2
     return bool(chi2 <= CONSISTENCY_CHI2), halves
+
+
+def _difference_cov(a, b):
+    """The covariance of the difference of two ``_estimate``s of one record's parts. Their own errors
+    are independent; the vertical's shared error (one gyro fit for the whole record) moves both, each
+    by its own sensitivity, so only the difference of those counts; so does a lag's prior, pulling
+    each towards zero from the one true lag."""
+    out = a["own"] + b["own"]
+    if a["shared"] is not None and b["shared"] is not None:
+        D = a["shared"][0] - b["shared"][0]
+        out = out + D @ a["shared"][1] @ D.T
+    elif a["shared"] is not None or b["shared"] is not None:
+        for part in (a, b):
+            if part["shared"] is not None:
+                out = out + part["shared"][0] @ part["shared"][1] @ part["shared"][0].T
+    if a["lag_gain"] is not None and b["lag_gain"] is not None:
+        v = a["lag_gain"] - b["lag_gain"]
+        out = out + np.outer(v, v) * MAG_DELAY_PRIOR_S ** 2
+    return out
 
 
 def refusal(aligned):
