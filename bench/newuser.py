@@ -33,6 +33,8 @@ SERVE = os.path.join(ROOT, "tests", "independent", "serve.py")
 DEFAULT = ("tumble", "tumble_fw1", "tumble_fw3", "tumble_prior23", "tumble_part47", "tumble_vigorous",
            "tumble_fast", "arm_25cm", "an012_72", "an012_150", "gyro_sign", "gyro_deg", "planar",
            "boat_3kn", "boat_12dps", "car_park")
+REFUSE_WITHIN_S = 30.0             # issue 21: a wrong gyro told within 30 s of the motion's start
+TARGET_RMS_DEG = 0.2               # issue 21: the heading error's RMS over the attitudes judged
 VEHICLE_TIMEOUT = 300.0            # seconds of collection given to a vehicle (vnhost's own at least: 540 deg at 2 deg/s)
 
 
@@ -42,8 +44,10 @@ def _field(dump):
     return strength, math.degrees(math.atan2(f[2], math.hypot(f[0], f[1])))
 
 
-def one(scenario, seed, speed=1.0, kind=None):
-    """One real-time calibration of ``scenario``; returns its row (a dict)."""
+def one(scenario, seed, speed=1.0, kind=None, keep=None):
+    """One real-time calibration of ``scenario``; returns its row (a dict).
+
+    ``keep``: a folder where the run's report, stderr and truth are kept (NAME-sSEED.*)."""
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     with tempfile.TemporaryDirectory() as tmp:
         truth_path = os.path.join(tmp, "truth.json")
@@ -62,12 +66,26 @@ def one(scenario, seed, speed=1.0, kind=None):
             start = time.monotonic()
             run = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT,
                                  timeout=VEHICLE_TIMEOUT + 600)
-            seconds = time.monotonic() - start
+            ended = time.monotonic()
+            seconds = ended - start
         finally:
+            stopping = time.monotonic()
             server.terminate()
             server.wait(timeout=30)
         with open(truth_path) as f:
             truth = json.load(f)
+        # the model's clock when vnhost exited, less the motion's start as the model drew it: how long
+        # after the device began to move the run had ended (refused and restored, or written)
+        after_motion = truth["time"] * 1.0 / speed - (stopping - ended) - truth["motion_start"] / speed
+        if keep:
+            os.makedirs(keep, exist_ok=True)
+            base = os.path.join(keep, "{}-s{}".format(scenario, seed))
+            with open(base + ".report.json", "w") as f:
+                f.write(run.stdout)
+            with open(base + ".stderr.txt", "w") as f:
+                f.write(run.stderr)
+            with open(base + ".truth.json", "w") as f:
+                json.dump(truth, f)
         try:
             report = json.loads(run.stdout)
         except ValueError:
@@ -87,6 +105,7 @@ def one(scenario, seed, speed=1.0, kind=None):
             "collect_seconds": (report.get("phase_seconds") or {}).get("collect"),
             "true_worst": judged["worst_deg"], "true_rms": judged["rms_deg"],
             "identity_worst": truth["identity"]["worst_deg"],
+            "motion_start": truth["motion_start"], "after_motion_s": round(after_motion, 1),
             "bound": v.get("heading_error_bound_deg"), "predicted": report.get("predicted_heading_error_deg"),
             "gyro_consistent": (report.get("alignment") or {}).get("gyro_consistent"),
             "rotation_deg": (report.get("alignment") or {}).get("rotation_deg"),
@@ -103,9 +122,13 @@ def _probe(scenario, seed):
 def judge(row, scenario):
     """(passed within target, bound covers) for a row; a refusal where a calibration was possible is a miss."""
     target, gyro_ok = scenario["target_deg"], scenario["gyro_ok"]
-    if target is None or not gyro_ok or scenario["kind"] in ("planar", "still"):
+    if not gyro_ok:                                   # refused, and early: within 30 s of the motion's start
+        return row["status"] != "passed" and row["after_motion_s"] <= REFUSE_WITHIN_S, None
+    if scenario["kind"] == "planar":
+        return row["exit"] == 65, None                # planar motion: soft iron not observable
+    if target is None or scenario["kind"] == "still":
         return row["status"] != "passed", None        # must be refused
-    ok = row["status"] == "passed" and row["true_worst"] < target
+    ok = row["status"] == "passed" and row["true_worst"] < target and row["true_rms"] < TARGET_RMS_DEG
     covers = row["bound"] is not None and row["status"] == "passed" and row["bound"] >= row["true_worst"]
     return ok, covers
 
@@ -119,21 +142,23 @@ def main(argv=None):
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--markdown", action="store_true")
+    p.add_argument("--keep", help="a folder where each run's report, stderr and truth are kept")
     a = p.parse_args(argv)
     names = a.scenario or list(DEFAULT)
     with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
-        rows = list(pool.map(lambda n: one(n, a.seed, a.speed, SCENARIOS[n]["kind"]), names))
-    print("| scenario | seed | exit | status / reason | collect s | true worst deg | true RMS deg | bound deg | "
-          "identity deg | gyro | rotation deg | judged | covers |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        rows = list(pool.map(lambda n: one(n, a.seed, a.speed, SCENARIOS[n]["kind"], a.keep), names))
+    print("| scenario | seed | exit | status / reason | collect s | ended s after motion | predicted deg | "
+          "bound deg | true worst deg | true RMS deg | identity deg | gyro | rotation deg | judged | covers |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     good = 0
     for row in rows:
         ok, covers = judge(row, SCENARIOS[row["scenario"]])
         good += ok
         fmt = lambda x: "-" if x is None else ("{:.2f}".format(x) if isinstance(x, float) else str(x))
-        print("| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |".format(
+        print("| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |".format(
             row["scenario"], row["seed"], row["exit"], row["status"] if row["status"] == "passed" else row["reason"],
-            fmt(row["collect_seconds"]), fmt(row["true_worst"]), fmt(row["true_rms"]), fmt(row["bound"]),
+            fmt(row["collect_seconds"]), fmt(row["after_motion_s"]), fmt(row["predicted"]), fmt(row["bound"]),
+            fmt(row["true_worst"]), fmt(row["true_rms"]),
             fmt(row["identity_worst"]), fmt(row["gyro_consistent"]), fmt(row["rotation_deg"]),
             "yes" if ok else "NO", fmt(covers)))
         if not ok:
