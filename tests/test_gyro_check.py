@@ -245,6 +245,38 @@ def test_a_wrong_gyro_with_still_moments_to_come_is_not_refused_early():
     assert hopeless(Collected(Host(), None, 6.7, 86.0, options, VehicleRun())) == []
 
 
+def test_the_rest_before_the_motion_is_a_still_moment_had_not_a_rate_of_pauses():
+    # a device lying still until picked up: its rest counts towards the six, but the person's rate of
+    # pausing is judged from the motion alone (counted at that rate, one rest of a second kept a run
+    # with deg/s rates going to 64 s on the literature model's arm at 25 cm, seed 2)
+    from vnhost.procedure.collection import Collected, hopeless
+    from vnhost.procedure.contract import Options
+    from vnhost.procedure.vehicle import VehicleRun
+
+    class Host:
+        alignment = {"vertical": {"gyro_consistent": False, "gyro_scale": 0.0175, "still_moments": 1,
+                                  "moving_since_s": 1.1}}
+    options = Options()
+    assert hopeless(Collected(Host(), None, 9.3, 24.0, options, VehicleRun())) == []   # 1 + 119 / 23 > 6
+    assert [v.reason for v in hopeless(Collected(Host(), None, 9.3, 26.0, options, VehicleRun()))] == \
+        ["gyro_inconsistent"]
+    Host.alignment["vertical"]["moving_since_s"] = 0.0   # the same moment within the motion: a pause, 3 per 26 s
+    assert hopeless(Collected(Host(), None, 9.3, 26.0, options, VehicleRun())) == []
+
+
+def test_the_vertical_says_how_long_the_record_began_still():
+    from vnhost.solver.vertical import _moving_since
+    from vnhost.solver.stillness import still_mask
+    t = np.arange(0.0, 6.0, 0.0125)
+    accel = np.tile([0.0, 0.0, -9.81], (len(t), 1))
+    angle = np.where(t > 2.0, 2.0 * (t - 2.0), 0.0)      # lying still for two seconds, then turned
+    accel[:, 1], accel[:, 2] = 9.81 * np.sin(angle), -9.81 * np.cos(angle)
+    assert _moving_since(t, still_mask(t, accel)) == pytest.approx(2.0, abs=0.35)
+    late = np.where(t > 3.0, 0.0, 2.0 * t)                # turned from the start, held from 3 s
+    accel[:, 1], accel[:, 2] = 9.81 * np.sin(late), -9.81 * np.cos(late)
+    assert _moving_since(t, still_mask(t, accel)) == 0.0
+
+
 def test_planar_motion_is_refused_early_and_a_person_is_told_at_once():
     from vnhost.procedure.contract import Options
     from vnhost.procedure.runner import Runner

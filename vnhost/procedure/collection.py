@@ -211,15 +211,24 @@ Hopeless = namedtuple("Hopeless", "reason message error")
 def gyro_hopeless(c):
     """A gyro that disagrees with the accelerometer leaves the vertical to still moments; hopeless when
     even at a generous rate the time limit brings fewer than the alignment with gravity needs: the k
-    seen so far, one more as if it were just coming (a device that pauses every 15 s may not have
-    paused yet) and the Poisson sigma of k, at the rate of the seconds so far. Whether more would
-    meet the target is the prediction's to say at the time limit: how fast it falls as still moments
-    come is not known well enough to refuse on."""
+    pauses seen so far, one more as if it were just coming (a device that pauses every 15 s may not
+    have paused yet) and the Poisson sigma of k, at the rate of the seconds since the motion began.
+    The rest the record began with (the device lying still until picked up: ``moving_since_s``) is a
+    still moment had, but no sample of how often the person pauses: counted at that rate, one
+    rest of half a second kept a run of deg/s rates going to 64 s of 120 (the literature model's arm
+    at 25 cm, seed 2) where none paused. Whether more would meet the target is the prediction's to
+    say at the time limit: how fast it falls as still moments come is not known well enough to
+    refuse on."""
     vertical = (c.host.alignment or {}).get("vertical") if c.host is not None else None
     if not vertical or vertical.get("gyro_consistent") is not False or c.elapsed < MIN_COLLECT_SECONDS:
         return None
     moments = int(vertical.get("still_moments") or 0)
-    at_limit = (moments + 1 + math.sqrt(moments)) * c.options.timeout / c.elapsed
+    since = min(float(vertical.get("moving_since_s") or 0.0), c.elapsed)
+    rest = 1 if since > 0 and moments > 0 else 0
+    pauses, moving = moments - rest, c.elapsed - since
+    if moving < MIN_COLLECT_SECONDS:
+        return None
+    at_limit = rest + (pauses + 1 + math.sqrt(pauses)) * (c.options.timeout - since) / moving
     if moments >= MIN_STILL_MOMENTS or at_limit >= MIN_STILL_MOMENTS:
         return None
     scale, sigma = vertical["gyro_scale"], vertical.get("gyro_scale_sigma")

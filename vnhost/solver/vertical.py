@@ -70,6 +70,8 @@ class Vertical:
     shared: Optional[tuple] = None      # (N x 3 x k sensitivity, k x k covariance, NPAR per stretch): the error
                                         # every sample shares, from gravity's direction and the gyro's bias and gains
     gyro_sigma: Optional[float] = None  # the gyro check's 1-sigma on gyro_scale
+    moving_since: float = 0.0           # seconds from the record's start to the end of the still moment it began
+                                        # with (0: it began moving): the rest before the motion, not a pause in it
 
     def subset(self, keep):
         """The same vertical at the samples where ``keep`` is true (the magnetometer's outliers
@@ -79,7 +81,7 @@ class Vertical:
         moments = len(_runs(self.still[keep]))
         return Vertical(self.down[keep], self.trusted[keep], self.sigma[keep], self.correlation_seconds, self.source,
                         self.gyro_consistent, self.gyro_scale, self.still[keep], moments, list(self.notes),
-                        pick(self.error), shared, self.gyro_sigma)
+                        pick(self.error), shared, self.gyro_sigma, self.moving_since)
 
     def variance(self, keep):
         """The tilt error's variance (rad^2, per axis across the vertical) at the samples ``keep``:
@@ -94,7 +96,8 @@ class Vertical:
         return {"source": self.source, "gyro_consistent": self.gyro_consistent,
                 "gyro_scale": None if self.gyro_scale is None else round(float(self.gyro_scale), 4),
                 "gyro_scale_sigma": None if self.gyro_sigma is None else round(float(self.gyro_sigma), 4),
-                "still_moments": self.still_moments, "trusted_samples": int(np.sum(self.trusted)),
+                "still_moments": self.still_moments, "moving_since_s": round(float(self.moving_since), 2),
+                "trusted_samples": int(np.sum(self.trusted)),
                 "tilt_sigma_deg": float(np.degrees(np.median(self.sigma[self.trusted])))
                 if np.any(self.trusted) else None}
 
@@ -290,11 +293,12 @@ def vertical(samples, gyro_consistent=None, fit_gyro=True, check=None):
                                                                                 gyro_diagnosis(scale)))
     still = still_mask(t if timed else None, accel, gyro, bool(consistent))
     moments = len(_runs(still)) if timed else int(np.sum(still))
+    since = _moving_since(t, still) if timed else 0.0
     if gyro is None or not consistent:
         sigma = np.full(len(raw), math.inf)
         sigma[still] = _still_sigma(raw, still, t if timed else None)
         return Vertical(raw, still.copy(), sigma, STILL_MIN_SECONDS, "still moments", consistent, scale, still,
-                        moments, notes, gyro_sigma=scale_sigma)
+                        moments, notes, gyro_sigma=scale_sigma, moving_since=since)
     n = len(raw)
     down, error, sigma = np.array(raw), np.zeros((n, 3)), np.full(n, math.inf)
     trusted = np.zeros(n, bool)
@@ -335,9 +339,21 @@ def vertical(samples, gyro_consistent=None, fit_gyro=True, check=None):
             cov[NPAR * j:NPAR * (j + 1), NPAR * j:NPAR * (j + 1)] = c
         shared = (sensitivity, cov)
     out = Vertical(down, trusted, sigma, FILTER_SECONDS, "gyro+accelerometer", consistent, scale, still, moments,
-                   notes, error, shared, scale_sigma)
+                   notes, error, shared, scale_sigma, since)
     out.gyro_fit = gyro_fit
     return out
+
+
+def _moving_since(t, still):
+    """Seconds from the record's start to the end of the still moment it begins with (0: it begins
+    moving): a device lies still until a person picks it up, which says nothing of how often the
+    person pauses once turning it. The mask cannot call the first half window still (``still_mask``
+    judges the direction's steadiness across a window centred on each sample): a moment that starts
+    within STILL_MIN_SECONDS of the record's start is the one it begins with."""
+    moments = _runs(still)
+    if not moments or t[moments[0][0]] - t[0] > STILL_MIN_SECONDS:
+        return 0.0
+    return float(t[moments[0][1] - 1] - t[0])
 
 
 def _fuse(t, accel, raw, gyro, still):
