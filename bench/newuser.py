@@ -9,7 +9,8 @@ the registers the device holds when the server stops (after the run, so after WN
 over the attitudes the model chooses (the sphere, a vehicle's own envelope, and the envelope the
 report names). A refusal is a miss.
 
-    python bench/newuser.py [--scenario NAME ...] [--seed N] [--jobs 2] [--speed 1] [--markdown]
+    python bench/newuser.py [--scenario NAME ...] [--seed N] [--jobs 2] [--speed 1] [--keep DIR]
+                            [--option KEY=JSON ...]
 
 Real time: a run takes as long as the motion does (a hand-held run 30-120 s, a boat's circles minutes);
 ``--jobs`` runs that many at once (each needs little CPU between its fits).
@@ -44,15 +45,17 @@ def _field(dump):
     return strength, math.degrees(math.atan2(f[2], math.hypot(f[0], f[1])))
 
 
-def one(scenario, seed, speed=1.0, kind=None, keep=None):
+def one(scenario, seed, speed=1.0, kind=None, keep=None, options=()):
     """One real-time calibration of ``scenario``; returns its row (a dict).
 
-    ``keep``: a folder where the run's report, stderr and truth are kept (NAME-sSEED.*)."""
+    ``keep``: a folder where the run's report, stderr and truth are kept (NAME-sSEED.*); ``options``:
+    KEY=JSON engine options on top of the scenario's (serve.py's ``--option``)."""
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     with tempfile.TemporaryDirectory() as tmp:
         truth_path = os.path.join(tmp, "truth.json")
         server = subprocess.Popen([sys.executable, SERVE, "--scenario", scenario, "--seed", str(seed),
-                                   "--speed", str(speed), "--truth-out", truth_path],
+                                   "--speed", str(speed), "--truth-out", truth_path]
+                                  + [x for kv in options for x in ("--option", kv)],
                                   stdout=subprocess.PIPE, text=True, env=env)
         try:
             pty = server.stdout.readline().strip()
@@ -143,10 +146,12 @@ def main(argv=None):
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--markdown", action="store_true")
     p.add_argument("--keep", help="a folder where each run's report, stderr and truth are kept")
+    p.add_argument("--option", action="append", default=[],
+                   help="KEY=JSON, an engine option on top of every scenario's (a variant: motion=\"arm\")")
     a = p.parse_args(argv)
     names = a.scenario or list(DEFAULT)
     with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
-        rows = list(pool.map(lambda n: one(n, a.seed, a.speed, SCENARIOS[n]["kind"], a.keep), names))
+        rows = list(pool.map(lambda n: one(n, a.seed, a.speed, SCENARIOS[n]["kind"], a.keep, a.option), names))
     print("| scenario | seed | exit | status / reason | collect s | ended s after motion | predicted deg | "
           "bound deg | true worst deg | true RMS deg | identity deg | gyro | rotation deg | judged | covers |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
