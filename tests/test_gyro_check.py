@@ -255,12 +255,12 @@ def test_the_rest_before_the_motion_is_a_still_moment_had_not_a_rate_of_pauses()
 
     class Host:
         alignment = {"vertical": {"gyro_consistent": False, "gyro_scale": 0.0175, "still_moments": 1,
-                                  "moving_since_s": 1.1}}
+                                  "moving_since_seconds": 1.1}}
     options = Options()
     assert hopeless(Collected(Host(), None, 9.3, 24.0, options, VehicleRun())) == []   # 1 + 119 / 23 > 6
     assert [v.reason for v in hopeless(Collected(Host(), None, 9.3, 26.0, options, VehicleRun()))] == \
         ["gyro_inconsistent"]
-    Host.alignment["vertical"]["moving_since_s"] = 0.0   # the same moment within the motion: a pause, 3 per 26 s
+    Host.alignment["vertical"]["moving_since_seconds"] = 0.0   # the same moment within the motion: a pause, 3 per 26 s
     assert hopeless(Collected(Host(), None, 9.3, 26.0, options, VehicleRun())) == []
 
 

@@ -213,7 +213,7 @@ def gyro_hopeless(c):
     even at a generous rate the time limit brings fewer than the alignment with gravity needs: the k
     pauses seen so far, one more as if it were just coming (a device that pauses every 15 s may not
     have paused yet) and the Poisson sigma of k, at the rate of the seconds since the motion began.
-    The rest the record began with (the device lying still until picked up: ``moving_since_s``) is a
+    The rest the record began with (the device lying still until picked up: ``moving_since_seconds``) is a
     still moment had, but no sample of how often the person pauses: counted at that rate, one
     rest of half a second kept a run of deg/s rates going to 64 s of 120 (the literature model's arm
     at 25 cm, seed 2) where none paused. Whether more would meet the target is the prediction's to
@@ -223,7 +223,7 @@ def gyro_hopeless(c):
     if not vertical or vertical.get("gyro_consistent") is not False or c.elapsed < MIN_COLLECT_SECONDS:
         return None
     moments = int(vertical.get("still_moments") or 0)
-    since = min(float(vertical.get("moving_since_s") or 0.0), c.elapsed)
+    since = min(float(vertical.get("moving_since_seconds") or 0.0), c.elapsed)
     rest = 1 if since > 0 and moments > 0 else 0
     pauses, moving = moments - rest, c.elapsed - since
     if moving < MIN_COLLECT_SECONDS:

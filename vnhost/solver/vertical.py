@@ -96,7 +96,7 @@ class Vertical:
         return {"source": self.source, "gyro_consistent": self.gyro_consistent,
                 "gyro_scale": None if self.gyro_scale is None else round(float(self.gyro_scale), 4),
                 "gyro_scale_sigma": None if self.gyro_sigma is None else round(float(self.gyro_sigma), 4),
-                "still_moments": self.still_moments, "moving_since_s": round(float(self.moving_since), 2),
+                "still_moments": self.still_moments, "moving_since_seconds": round(float(self.moving_since), 2),
                 "trusted_samples": int(np.sum(self.trusted)),
                 "tilt_sigma_deg": float(np.degrees(np.median(self.sigma[self.trusted])))
                 if np.any(self.trusted) else None}
