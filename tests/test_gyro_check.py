@@ -264,6 +264,19 @@ def test_the_rest_before_the_motion_is_a_still_moment_had_not_a_rate_of_pauses()
     assert hopeless(Collected(Host(), None, 9.3, 26.0, options, VehicleRun())) == []
 
 
+def test_a_wrong_gyro_picked_up_after_collection_began_is_refused_within_30_s_of_the_motion():
+    # the literature model (tests/independent), lying still until 5 s after power-up (3 s into the
+    # collection): the rest was counted as a rate of pauses and the run went on to the 120 s limit
+    from independent.literature import LiteratureVN100
+    engine_options = {"motion": "tumble", "gyro_sign": -1, "motion_start": 5.0, "seed": 1}
+    run = mc.calibrate_independent(engine_options, LiteratureVN100)
+    report = run["report"]
+    assert report["reason"] == "gyro_inconsistent" and report["restored"] and not report["applied"]
+    started = sum(v for k, v in report["phase_seconds"].items() if k not in ("collect", "rollback"))
+    assert started + run["collect_seconds"] - engine_options["motion_start"] < 30.0
+    assert report["alignment"]["still_moments"] == 1     # the rest: a moment had, no pause in the motion
+
+
 def test_the_vertical_says_how_long_the_record_began_still():
     from vnhost.solver.vertical import _moving_since
     from vnhost.solver.stillness import still_mask
