@@ -7,7 +7,11 @@ as a subprocess, as a cron job would: flash written, nothing told but the port (
 local field's strength and dip, as a user gives them). The truth is the model's: the heading error of
 the registers the device holds when the server stops (after the run, so after WNV or the rollback),
 over the attitudes the model chooses (the sphere, a vehicle's own envelope, and the envelope the
-report names). A refusal is a miss.
+report names). A refusal is a miss. Judged as issue 21's Done-when says: a correct gyro's run passes
+with the true worst under the scenario's target and the true RMS under 0.2 deg; a wrong gyro is
+refused by the time the run ends ``REFUSE_WITHIN_S`` after the motion's start (the model's clock when
+vnhost exits, less the motion's start as the model drew it: the "ended s after motion" column);
+planar motion exits 65.
 
     python bench/newuser.py [--scenario NAME ...] [--seed N] [--jobs 2] [--speed 1] [--keep DIR]
                             [--option KEY=JSON ...]
