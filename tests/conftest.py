@@ -139,6 +139,21 @@ def _changes(before, after):
             for path in sorted(set(before) | set(after)) if before.get(path) != after.get(path)]
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_make_scheduler(config, log):
+    """With ``-n``, xdist's work stealing instead of its default ``load``: a worker that runs out of
+    tests takes pending ones from the others, so a few long tests queued late (the install script's
+    pip builds, the real-time pty runs) do not leave the other workers idle at the end. Where this
+    xdist has no work stealing (before 3.2), or another ``--dist`` was asked for, xdist decides."""
+    if config.getvalue("dist") != "load":
+        return None
+    try:
+        from xdist.scheduler import WorkStealingScheduling
+    except ImportError:
+        return None
+    return WorkStealingScheduling(config, log)
+
+
 def pytest_sessionfinish(session, exitstatus):
     changed = _changes(_AT_START, home_snapshot())
     if changed:
