@@ -40,6 +40,7 @@ DEFAULT = ("tumble", "tumble_fw1", "tumble_fw3", "tumble_prior23", "tumble_part4
            "boat_3kn", "boat_12dps", "car_park")
 REFUSE_WITHIN_S = 30.0             # issue 21: a wrong gyro told within 30 s of the motion's start
 TARGET_RMS_DEG = 0.2               # issue 21: the heading error's RMS over the attitudes judged
+ENVELOPE_KEYS = ("roll_deg", "pitch_deg", "roll_centre_deg", "pitch_centre_deg")
 VEHICLE_TIMEOUT = 300.0            # seconds of collection given to a vehicle (vnhost's own at least: 540 deg at 2 deg/s)
 
 
@@ -100,8 +101,8 @@ def one(scenario, seed, speed=1.0, kind=None, keep=None, options=()):
         over = None
         if report.get("envelope"):
             report_path = os.path.join(tmp, "report.json")
-            with open(report_path, "w") as f:
-                json.dump(report, f)
+            with open(report_path, "w") as f:   # the envelope's numbers only: the model's truth takes no words
+                json.dump({"envelope": {k: report["envelope"][k] for k in ENVELOPE_KEYS}}, f)
             over = json.loads(subprocess.run([sys.executable, SERVE, "--truth-of", truth_path, "--envelope-json",
                                               report_path], capture_output=True, text=True, env=env,
                                              check=True).stdout)
