@@ -5,6 +5,7 @@ A few seeded runs in virtual time; the Monte Carlo with its distributions is ``b
 
 import datetime
 import json
+import math
 
 import numpy as np
 import pytest
@@ -367,3 +368,30 @@ def test_the_report_says_how_the_lean_was_told_from_the_gyros_bias_and_where_ver
     lean["straight_seconds"] = 0.0
     words = " ".join(describe_vehicle_figures(r))
     assert "plausible size only" in words and "fresh turns" in words
+
+
+def test_a_rotation_the_tilts_show_too_little_is_said_so_not_keep_turning():
+    # the literature car park (tilts of +-4 deg): its rotation about the vertical, not more circles, limits it
+    from types import SimpleNamespace
+    from vnhost.procedure.vehicle import VehicleRun, limiting
+    from vnhost.solver.envelope import HEADING_PARAMETERS, Envelope
+    from vnhost.solver.fit import heading_sigma_deg
+    envelope = Envelope(4.0, 3.0)
+    def solution(sigmas):
+        cov = np.diag(np.square(sigmas))
+        C = np.eye(3)
+        sigma = heading_sigma_deg(HEADING_PARAMETERS, cov, C, 0.5, 60.0, grid=envelope.grid())
+        return SimpleNamespace(envelope=envelope, covariance=cov, C=C, strength=0.5, dip_deg=60.0,
+                               heading_sigma_deg=sigma, lean=None)
+    rotation = solution([0.002] * 3 + [0.002] * 6 + [0.001, 0.001, math.radians(1.5)])
+    assert limiting(rotation) == "rot_z"
+    run = VehicleRun()
+    run.solution, run.predicted = rotation, 3.1
+    words = run.uncertain(SimpleNamespace(predicted=3.1), 1.5)
+    assert "about the sensor's Z axis" in words and "roll +-4.0 deg" in words and "more of the same turning" in words
+    assert "keep turning for longer" not in words
+    run.motion = {"left_deg": 0.0, "right_deg": 800.0, "headings_deg": 360.0, "tilt_deg": 4.0}
+    assert "about the sensor's Z axis" in run.advice()     # the live line's advice says so while it turns
+    run.solution = solution([0.02, 0.002, 0.002] + [0.002] * 6 + [0.0001] * 3)   # a hard iron the turns have not pinned
+    assert limiting(run.solution) == "B_x"
+    assert "keep turning for longer" in run.uncertain(SimpleNamespace(predicted=3.1), 1.5)

@@ -30,7 +30,8 @@ import numpy as np
 from ..errors import NotEnoughDataError, VnhostError
 from ..reference import Reference
 from ..solver.align import dip_angles
-from ..solver.envelope import envelope_bound, envelope_seen, fit_envelope, without_lean
+from ..solver.envelope import HEADING_PARAMETERS, envelope_bound, envelope_seen, fit_envelope, without_lean
+from ..solver.fit import heading_sigma_deg
 from ..solver.envelope_holdout import BLOCK_TURN_DEG as HELD_OUT_TURN_DEG, held_out as held_out_parts
 from ..solver.stillness import accel_down, turn_rate, unit
 from .choice import Candidate, predicted
@@ -105,6 +106,19 @@ def _words(m):
     way = "to the left" if m["left_deg"] > m["right_deg"] else "to the right"
     return "{:.0f} deg {} and {:.0f} deg the other way, {:.0f} deg of heading".format(
         max(m["left_deg"], m["right_deg"]), way, min(m["left_deg"], m["right_deg"]), min(m["headings_deg"], 360.0))
+
+
+def limiting(solution):
+    """The parameter (of ``HEADING_PARAMETERS``) whose own uncertainty leaves the most heading error at
+    the envelope's worst attitude, or None without a solution."""
+    if solution is None:
+        return None
+    grid = solution.envelope.grid()
+    worst = int(np.argmax(solution.heading_sigma_deg))
+    cov = np.asarray(solution.covariance)
+    each = [heading_sigma_deg((name,), cov[i:i + 1, i:i + 1], solution.C, solution.strength, solution.dip_deg,
+                              grid=grid)[worst] for i, name in enumerate(HEADING_PARAMETERS)]
+    return HEADING_PARAMETERS[int(np.argmax(each))]
 
 
 def _rate_dps(m):
@@ -205,6 +219,8 @@ class VehicleRun:
                     "so far); turns both ways count too".format(min(done, needed), needed))
         if self.lean_uncertain():
             return "a vehicle's motion: " + self._straighten()
+        if self.predicted > VEHICLE_TARGET_DEG and (limiting(self.solution) or "").startswith("rot_"):
+            return "a vehicle's motion: every heading seen; " + self._tilt_or_turn()
         return ("a vehicle's motion: every heading seen; keep turning: the prediction is {:.2f} deg, collection "
                 "ends at {} deg (a solution predicted within --max-predicted is written at the time limit)".format(
                     self.predicted, VEHICLE_TARGET_DEG))
@@ -248,8 +264,21 @@ class VehicleRun:
         """Why ``best`` is not written: its prediction over the envelope is over ``limit`` degrees."""
         return ("the vehicle's calibration is predicted to leave up to {:.2f} deg of heading error over its envelope "
                 "(--max-predicted {} deg): nothing was applied; {}".format(
-                    best.predicted, limit, self._straighten() if self.lean_uncertain() else
-                    "keep turning for longer, the same way round or both ways"))
+                    best.predicted, limit, self._straighten() if self.lean_uncertain() else self._tilt_or_turn()))
+
+    def _tilt_or_turn(self):
+        """More of the same turning, or turns at larger roll and pitch: which the limiting parameter needs.
+        A rotation between the magnetometer and the vertical shows only through the tilts (on level
+        ground every heading sees the field at one dip), so circling longer does not show it."""
+        name = limiting(self.solution)
+        if name is None or not name.startswith("rot_"):
+            return "keep turning for longer, the same way round or both ways"
+        envelope = self.solution.envelope
+        return ("what limits it is the rotation between the magnetometer and the vertical about the sensor's {} axis "
+                "(soft iron's turn, a mount a little askew), which only the tilts show, and the tilts of this run (roll "
+                "+-{:.1f} deg, pitch +-{:.1f} deg) show it too little: more of the same turning will not; circle where "
+                "the vehicle rolls and pitches more (sloping ground for a car, a swell for a boat)".format(
+                    name[-1].upper(), envelope.roll_deg, envelope.pitch_deg))
 
     def _straighten(self):
         """What tells the lean of a steady circle from a gyro's bias: a straight stretch, a stop."""
