@@ -211,13 +211,9 @@ def _difference_cov(a, b):
     by its own sensitivity, so only the difference of those counts; so does a lag's prior, pulling
     each towards zero from the one true lag."""
     out = a["own"] + b["own"]
-    if a["shared"] is not None and b["shared"] is not None:
+    if a["shared"] is not None:        # both or neither: the halves share one vertical
         D = a["shared"][0] - b["shared"][0]
         out = out + D @ a["shared"][1] @ D.T
-    elif a["shared"] is not None or b["shared"] is not None:
-        for part in (a, b):
-            if part["shared"] is not None:
-                out = out + part["shared"][0] @ part["shared"][1] @ part["shared"][0].T
     if a["lag_gain"] is not None and b["lag_gain"] is not None:
         v = a["lag_gain"] - b["lag_gain"]
         out = out + np.outer(v, v) * MAG_DELAY_PRIOR_S ** 2

@@ -323,8 +323,7 @@ def fit_envelope(samples, reference, prior=None, vert=None, lean_rounds=LEAN_ROU
     fitted, velocity = best
     C, B, H, held, supported, dilution, Q, trusted, problem, _, _ = fitted
     F = reference.strength_g
-    reference_sigma = (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg))
-    cov = model.covariance(H, held, reference_sigma)
+    cov = model.covariance(H, held, (reference.strength_sigma * F, math.radians(reference.dip_sigma_deg)))
     C_body, B_body = Q.T @ C @ Q, Q.T @ B
     T = model.to_heading_parameters(C, Q, C_body, HEADING_PARAMETERS)
     cov = T @ cov @ T.T
